@@ -1,0 +1,66 @@
+"""A minimal brax-API environment over a raw MJX model.
+
+``State.pipeline_state`` is an ``mjx.Data``, as in MuJoCo Playground; brax's own wrappers
+(``EpisodeWrapper``, ``VmapWrapper``) and :class:`nebjax.wrapper.NEBWrapper` work on it.
+"""
+
+from __future__ import annotations
+
+import functools
+from importlib import resources
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+
+def load_asset(name: str) -> str:
+    """The text of an MJCF file shipped in ``envs/assets``."""
+    return resources.files("envs.assets").joinpath(name).read_text()
+
+
+class MjxEnv(Env):
+    """Holds a MuJoCo model, its MJX copy and the number of physics substeps per action."""
+
+    def __init__(self, xml: str, n_substeps: int):
+        if n_substeps < 1:
+            raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
+        self.mj_model = mujoco.MjModel.from_xml_string(xml)
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self.n_substeps = int(n_substeps)
+
+    @property
+    def dt(self) -> float:
+        """Control period in seconds: ``timestep * n_substeps``."""
+        return float(self.mj_model.opt.timestep) * self.n_substeps
+
+    def pipeline_init(self, qpos: jax.Array, qvel: jax.Array, **fields) -> mjx.Data:
+        """``mjx.Data`` at the given state, with positions-dependent quantities computed."""
+        data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
+        return mjx.forward(self.mjx_model, data)
+
+    def pipeline_step(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
+        """``n_substeps`` calls of ``mjx.step`` with the control held (zero-order hold)."""
+        data = data.replace(ctrl=ctrl)
+        return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+
+    @functools.cached_property
+    def observation_size(self) -> int:
+        state = jax.eval_shape(self.reset, jax.ShapeDtypeStruct((2,), jnp.uint32))
+        return int(state.obs.shape[-1])
+
+    @property
+    def action_size(self) -> int:
+        return int(self.mj_model.nu)
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def step(self, state: State, action: jax.Array) -> State:  # pragma: no cover - abstract
+        raise NotImplementedError

@@ -1,0 +1,134 @@
+"""Registry of NEB tasks: ``envs.make(name, **overrides)`` and ``envs.names()``.
+
+``make`` returns the task wrapped in :class:`nebjax.wrapper.NEBWrapper` with the experiment's
+tank, or the bare task with ``neb=False``. Overrides are task settings (fields of the task's
+config dataclass), ``tank`` (a dict of :class:`nebjax.TankConfig` fields, short aliases
+allowed: ``k``, ``m``, ``emax``) and wrapper settings (``mode``, ``on_depletion``,
+``augment_obs``, ``augment_reward``). Unknown names raise a ``ValueError`` listing what exists.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+from brax.envs.base import Env
+
+from nebjax.tank import TankConfig
+from nebjax.wrapper import NEBWrapper
+
+TANK_ALIASES = {"k": "feeding_coefficient", "m": "braking_coefficient", "emax": "e_max"}
+WRAPPER_KEYS = ("mode", "on_depletion", "augment_obs", "augment_reward")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """How to build one registered task and its experiment's tank."""
+
+    name: str
+    description: str
+    task: Callable[..., Env]
+    task_config: type
+    tank: TankConfig
+    episode_length: int
+    obs_slots: tuple[str, ...]
+    success_terminates: bool = False
+
+
+_REGISTRY: dict[str, EnvSpec] = {}
+
+
+def register(spec: EnvSpec) -> None:
+    if spec.name in _REGISTRY:
+        raise ValueError(f"env {spec.name!r} is already registered")
+    _REGISTRY[spec.name] = spec
+
+
+def names() -> list[str]:
+    """Names of the registered tasks."""
+    return sorted(_REGISTRY)
+
+
+def spec(name: str) -> EnvSpec:
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; registered envs: {', '.join(names())}")
+    return _REGISTRY[name]
+
+
+def tank_fields() -> list[str]:
+    return [f.name for f in dataclasses.fields(TankConfig)]
+
+
+def resolve_tank(base: TankConfig, overrides: dict[str, Any] | TankConfig | None) -> TankConfig:
+    """``base`` with ``overrides`` applied (aliases resolved); a clear error on unknown keys."""
+    if overrides is None:
+        return base
+    if isinstance(overrides, TankConfig):
+        return overrides
+    fields = tank_fields()
+    resolved = {}
+    for key, value in overrides.items():
+        name = TANK_ALIASES.get(key, key)
+        if name not in fields:
+            known = ", ".join(fields + [f"{a} (= {n})" for a, n in TANK_ALIASES.items()])
+            raise ValueError(f"unknown tank setting {key!r}; known: {known}")
+        resolved[name] = value
+    return dataclasses.replace(base, **resolved)
+
+
+def make(name: str, *, neb: bool = True, tank: Any = None, **overrides) -> Env:
+    """Build a registered task, NEB-wrapped unless ``neb=False``."""
+    s = spec(name)
+    task_keys = [f.name for f in dataclasses.fields(s.task_config)]
+    wrapper_kwargs = {k: overrides.pop(k) for k in WRAPPER_KEYS if k in overrides}
+    unknown = [k for k in overrides if k not in task_keys]
+    if unknown:
+        raise ValueError(
+            f"unknown setting(s) {unknown} for env {name!r}; task settings: {task_keys}; "
+            f"wrapper settings: {list(WRAPPER_KEYS)}; tank settings go in tank={{...}}"
+        )
+    env = s.task(s.task_config(**overrides))
+    if not neb:
+        if tank is not None or wrapper_kwargs:
+            raise ValueError("tank and wrapper settings need neb=True")
+        return env
+    config = resolve_tank(s.tank, tank)
+    if "mode" in wrapper_kwargs:
+        config = dataclasses.replace(config, mode=wrapper_kwargs.pop("mode"))
+    return NEBWrapper(
+        env,
+        config,
+        potential=env.potential,
+        obs_slots=s.obs_slots,
+        success_terminates=s.success_terminates,
+        **wrapper_kwargs,
+    )
+
+
+def _register_builtin() -> None:
+    from envs.reacher2d import Reacher2D, Reacher2DConfig
+
+    register(
+        EnvSpec(
+            name="reacher2d",
+            description="Experiment 1: 2-DOF planar reacher tracking a moving target (Ch. 4)",
+            task=Reacher2D,
+            task_config=Reacher2DConfig,
+            tank=TankConfig(
+                e0=7.0,
+                e_max=10.0,
+                feeding_coefficient=15.0,
+                braking_coefficient=1.0,
+                depletion_penalty=500.0,
+                energy_reward_weight=1.0,
+                level_reward_weight=5.0,
+                level_reference="e_max",
+            ),
+            episode_length=200,
+            obs_slots=("energy", "energy_out", "energy_in"),
+        )
+    )
+
+
+_register_builtin()

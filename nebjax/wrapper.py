@@ -1,0 +1,282 @@
+"""Turn any brax-API MJX environment into a Neural Energy Budget environment.
+
+The tank state lives in ``state.info["tank"]``, so ``jax.vmap`` over environments and
+``jax.jit`` of ``reset``/``step`` need no host synchronisation. One step follows Algorithm 2
+(learning) or 3 (inference):
+
+1. passivity layer on the action (Eq. 3.10); non-finite components become 0 and charge the
+   whole budget (see :mod:`nebjax.tank`);
+2. physics step of the wrapped env;
+3. energy out from ``data.actuator_force`` and the actuated joints' positions before and
+   after (``actuator_trnid`` -> ``jnt_qposadr``), Eq. 3.3-3.6;
+4. energy in from the task potential ``V(state)``, Eq. 3.7-3.9; tank update;
+5. augmented observation and reward (Sec. 3.3), termination or decoupling on depletion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State, Wrapper
+
+from nebjax.passivity import passivity_layer
+from nebjax.rewards import energy_reward, level_penalty, tank_reward
+from nebjax.tank import TankConfig, TankState, tank_init, tank_step
+
+ObsSlot = Literal[
+    "energy",
+    "prev_energy",
+    "energy_in",
+    "prev_energy_in",
+    "energy_out",
+    "prev_energy_out",
+    "energy_fraction",
+    "prev_energy_fraction",
+]
+OBS_SLOTS = ObsSlot.__args__
+OnDepletion = Literal["stop", "continue"]
+
+
+def actuated_qpos_addresses(mj_model: mujoco.MjModel) -> np.ndarray:
+    """``qpos`` address of the joint each actuator drives, ``(nu,)``."""
+    trn_types = np.asarray(mj_model.actuator_trntype)
+    if not np.all(trn_types == mujoco.mjtTrn.mjTRN_JOINT):
+        raise ValueError("NEBWrapper needs every actuator to drive a joint (trntype 'joint')")
+    joints = np.asarray(mj_model.actuator_trnid)[:, 0]
+    types = np.asarray(mj_model.jnt_type)[joints]
+    ok = (types == mujoco.mjtJoint.mjJNT_HINGE) | (types == mujoco.mjtJoint.mjJNT_SLIDE)
+    if not np.all(ok):
+        raise ValueError("NEBWrapper needs actuated joints to be hinges or slides")
+    return np.asarray(mj_model.jnt_qposadr)[joints]
+
+
+def _mj_model(env: Env) -> mujoco.MjModel:
+    inner = env.unwrapped
+    if hasattr(inner, "mj_model"):
+        return inner.mj_model
+    sys = getattr(inner, "sys", None)
+    if sys is not None and hasattr(sys, "mj_model"):
+        return sys.mj_model
+    raise ValueError(
+        f"NEBWrapper: cannot find the MuJoCo model of {type(inner).__name__}: expose "
+        "`mj_model` (MuJoCo Playground style) or `sys.mj_model` (brax PipelineEnv)"
+    )
+
+
+class NEBWrapper(Wrapper):
+    """An energy tank between a policy and any brax-API MJX env.
+
+    Args:
+      env: the task environment; ``state.pipeline_state`` must be an ``mjx.Data`` (or have
+        ``qpos`` and ``actuator_force``) and its actions must be the actuators' controls.
+      tank: the tank's parameters; ``tank.mode`` picks Algorithm 2 or 3.
+      potential: ``V(state)`` of the task, minimal at the target (Eq. 3.7).
+      obs_slots: tank quantities appended to the observation, in order.
+      on_depletion: in inference mode, ``"stop"`` ends the episode when the tank empties
+        (Algorithm 3); ``"continue"`` keeps simulating with the controller decoupled (the
+        obstacle demonstration of Fig. 4.9). Learning mode always terminates.
+      augment_obs, augment_reward: switch the observation and reward augmentation off (the
+        tank still runs and still decouples), for ablations and overhead measurements.
+      success_terminates: end the episode with ``tank.success_bonus`` when the task reports
+        ``info["success"]`` (Algorithm 2's "task is completed successfully").
+    """
+
+    def __init__(
+        self,
+        env: Env,
+        tank: TankConfig,
+        potential: Callable[[State], jax.Array],
+        obs_slots: Sequence[ObsSlot] = ("energy", "energy_out", "energy_in"),
+        on_depletion: OnDepletion = "stop",
+        augment_obs: bool = True,
+        augment_reward: bool = True,
+        success_terminates: bool = False,
+    ):
+        super().__init__(env)
+        bad = [s for s in obs_slots if s not in OBS_SLOTS]
+        if bad:
+            raise ValueError(f"NEBWrapper: unknown obs_slots {bad}; known: {list(OBS_SLOTS)}")
+        if on_depletion not in ("stop", "continue"):
+            raise ValueError(
+                f"NEBWrapper: on_depletion must be 'stop' or 'continue', got {on_depletion!r}"
+            )
+        mj_model = _mj_model(env)
+        self.num_actuators = int(mj_model.nu)
+        self.tank = tank.validate(self.num_actuators)
+        self.qpos_addresses = actuated_qpos_addresses(mj_model)
+        self.potential = potential
+        self.obs_slots = tuple(obs_slots)
+        self.on_depletion = on_depletion
+        self.augment_obs = augment_obs
+        self.augment_reward = augment_reward
+        self.success_terminates = success_terminates
+
+    @property
+    def observation_size(self) -> int:
+        n = self.num_actuators
+        extra = sum(n if s.endswith("energy_out") else 1 for s in self.obs_slots)
+        return self.env.observation_size + (extra if self.augment_obs else 0)
+
+    def _q(self, state: State) -> jax.Array:
+        return state.pipeline_state.qpos[self.qpos_addresses]
+
+    def _obs(self, obs: jax.Array, tank: TankState) -> jax.Array:
+        if not self.augment_obs:
+            return obs
+        c = self.tank
+        ref = c.e_max if c.level_reference == "e_max" else c.e0
+        values = {
+            "energy": tank.energy,
+            "prev_energy": tank.prev_energy,
+            "energy_in": tank.energy_in,
+            "prev_energy_in": tank.prev_energy_in,
+            "energy_out": tank.energy_out,
+            "prev_energy_out": tank.prev_energy_out,
+            "energy_fraction": tank.energy / ref,
+            "prev_energy_fraction": tank.prev_energy / ref,
+        }
+        parts = [jnp.atleast_1d(values[s]).astype(obs.dtype) for s in self.obs_slots]
+        return jnp.concatenate([obs, *parts], axis=-1)
+
+    def _metrics(self, tank: TankState, decoupled: jax.Array) -> dict[str, jax.Array]:
+        return {
+            "tank/energy": tank.energy,
+            "tank/energy_in": tank.energy_in,
+            "tank/energy_out": jnp.sum(tank.energy_out),
+            "tank/depleted": tank.depleted.astype(jnp.float32),
+            "tank/decoupled": decoupled.astype(jnp.float32),
+            "tank/episode_energy_out": tank.total_energy_out,
+            "tank/episode_energy_in": tank.total_energy_in,
+            "tank/episode_min_energy": tank.min_energy,
+            "tank/episode_max_energy": tank.max_energy,
+            "tank/episode_average_power": tank.total_energy_out
+            / (jnp.maximum(tank.steps, 1) * self.dt),
+        }
+
+    @property
+    def dt(self) -> float:
+        return float(getattr(self.env.unwrapped, "dt", 1.0))
+
+    def reset(self, rng: jax.Array) -> State:
+        state = self.env.reset(rng)
+        tank = tank_init(self.tank, self.num_actuators, jnp.float32)
+        info = dict(state.info)
+        info["tank"] = tank
+        info["tank_potential"] = jnp.asarray(self.potential(state), jnp.float32)
+        metrics = dict(state.metrics)
+        metrics.update(self._metrics(tank, jnp.zeros((), bool)))
+        for term in ("energy", "level", "tank", "depletion"):
+            metrics[f"reward/{term}"] = jnp.zeros(())
+        return state.replace(obs=self._obs(state.obs, tank), info=info, metrics=metrics)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        c = self.tank
+        tank: TankState = state.info["tank"]
+        finite = jnp.isfinite(action)
+        command = passivity_layer(jnp.where(finite, action, 0.0), tank.energy)
+        q_prev = self._q(state)
+        nstate = self.env.step(state, command)
+        # Non-finite commands reach the tank as NaN torques: they charge the whole budget.
+        torque = jnp.where(finite, nstate.pipeline_state.actuator_force, jnp.nan)
+        potential_next = jnp.asarray(self.potential(nstate), jnp.float32)
+        new_tank = tank_step(
+            c, tank, torque, q_prev, self._q(nstate), state.info["tank_potential"], potential_next
+        )
+        depleted = new_tank.depleted
+
+        r_energy = c.energy_reward_weight * energy_reward(new_tank.energy_in, new_tank.energy_out)
+        ref = c.e_max if c.level_reference == "e_max" else c.e0
+        r_level = level_penalty(new_tank.energy, ref, c.level_reward_weight)
+        r_tank = jnp.where(
+            c.tank_reward_weight != 0,
+            c.tank_reward_weight * tank_reward(new_tank.energy, c.e_max),
+            0.0,
+        )
+        r_depletion = jnp.where(depleted, -c.depletion_penalty, 0.0)
+        task_reward = nstate.reward
+        success = jnp.asarray(nstate.info.get("success", False), bool) & ~depleted
+        r_success = jnp.where(success & self.success_terminates, c.success_bonus, 0.0)
+        if self.augment_reward:
+            # Algorithm 2: on depletion the reward is the task reward minus the penalty.
+            reward = jnp.where(
+                depleted, task_reward + r_depletion, task_reward + r_energy + r_level + r_tank
+            )
+            reward = reward + r_success
+        else:
+            reward = task_reward
+
+        terminal = c.mode == "learning" or self.on_depletion == "stop"
+        done = nstate.done
+        if terminal:
+            done = jnp.maximum(done, depleted.astype(done.dtype))
+        if self.success_terminates:
+            done = jnp.maximum(done, success.astype(done.dtype))
+
+        info = dict(nstate.info)
+        info["tank"] = new_tank
+        info["tank_potential"] = potential_next
+        metrics = dict(nstate.metrics)
+        metrics.update(self._metrics(new_tank, tank.depleted))
+        metrics["reward/energy"] = jnp.where(depleted, 0.0, r_energy)
+        metrics["reward/level"] = jnp.where(depleted, 0.0, r_level)
+        metrics["reward/tank"] = jnp.where(depleted, 0.0, r_tank)
+        metrics["reward/depletion"] = r_depletion
+        return nstate.replace(
+            obs=self._obs(nstate.obs, new_tank),
+            reward=reward.astype(jnp.float32),
+            done=done,
+            metrics=metrics,
+            info=info,
+        )
+
+
+class AutoResetWrapper(Wrapper):
+    """Reset finished envs from a fresh key, keeping the terminal observation.
+
+    brax's ``AutoResetWrapper`` restores only ``pipeline_state`` and ``obs`` from the first
+    reset, so anything kept in ``info`` (the tank, a target's motion) would carry over into
+    the next episode and every episode of an env would start the same. This one calls
+    ``reset`` with a new key and replaces the whole state where ``done``; the step's true
+    last observation stays in ``info["terminal_obs"]`` and ``info["truncation"]`` passes
+    through. Put it outside brax's ``EpisodeWrapper``; batched (``VmapWrapper``) or not.
+    """
+
+    def reset(self, rng: jax.Array) -> State:
+        state = self.env.reset(rng)
+        info = dict(state.info)
+        info["reset_rng"] = rng
+        info["terminal_obs"] = state.obs
+        return state.replace(info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        nstate = self.env.step(state, action)
+        rng = state.info["reset_rng"]
+        split = jax.vmap(jax.random.split) if rng.ndim > 1 else jax.random.split
+        keys = split(rng)
+        next_rng, reset_key = keys[..., 0, :], keys[..., 1, :]
+        fresh = self.env.reset(reset_key)
+        done = nstate.done.astype(bool)
+
+        def where_done(new, old):
+            d = jnp.reshape(done, done.shape + (1,) * (jnp.ndim(old) - done.ndim))
+            return jnp.where(d, new, old)
+
+        keep = {"truncation", "episode_done", "episode_metrics", "steps"}
+        info = {k: v for k, v in nstate.info.items() if k in keep or k not in fresh.info}
+        for k, v in fresh.info.items():
+            if k not in keep and k in nstate.info:
+                info[k] = jax.tree.map(where_done, v, nstate.info[k])
+        if "steps" in info:
+            info["steps"] = jnp.where(done, 0, info["steps"])
+        info["terminal_obs"] = nstate.obs
+        info["reset_rng"] = next_rng
+        return nstate.replace(
+            pipeline_state=jax.tree.map(where_done, fresh.pipeline_state, nstate.pipeline_state),
+            obs=where_done(fresh.obs, nstate.obs),
+            info=info,
+        )
