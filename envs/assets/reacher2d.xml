@@ -5,7 +5,8 @@
      the env takes 2 substeps per control step. -->
 <mujoco model="reacher2d">
   <compiler angle="radian"/>
-  <option timestep="0.05" integrator="RK4" gravity="0 0 -9.81"/>
+  <!-- 16 solver iterations: enough for MJX to match MuJoCo C to float64 rounding here. -->
+  <option timestep="0.05" integrator="RK4" iterations="16" ls_iterations="16"/>
   <default>
     <joint type="hinge" axis="0 0 1" damping="0.1" armature="0.01" frictionloss="0.5"/>
     <geom density="10" friction="0.1 0.005 0.0001" contype="2" conaffinity="0" rgba="0.3 0.5 0.8 1"/>
