@@ -197,7 +197,10 @@ class NEBWrapper(Wrapper):
             c.tank_reward_weight * tank_reward(new_tank.energy, c.e_max),
             0.0,
         )
-        r_depletion = jnp.where(depleted, -jnp.asarray(c.depletion_penalty, jnp.float32), 0.0)
+        # The penalty is paid once, on the step that empties the tank.
+        r_depletion = jnp.where(
+            depleted & ~tank.depleted, -jnp.asarray(c.depletion_penalty, jnp.float32), 0.0
+        )
         task_reward = nstate.reward
         success = jnp.asarray(nstate.info.get("success", False), bool) & ~depleted
         r_success = jnp.where(success & self.success_terminates, c.success_bonus, 0.0)

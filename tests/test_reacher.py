@@ -240,7 +240,7 @@ def test_truncation_is_not_reported_as_depletion():
     env = AutoResetWrapper(VmapWrapper(EpisodeWrapper(base, 5, 1)))
     state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
     step = jax.jit(env.step)
-    for t in range(5):
+    for _ in range(5):
         state = step(state, jnp.zeros((3, 2)))
     assert np.all(state.done == 1) and np.all(state.info["truncation"] == 1)
     assert np.all(state.metrics["tank/depleted"] == 0)

@@ -1,0 +1,164 @@
+"""DDPG (thesis Sec. 2.1.3, Algorithm 1): losses, updates and the soft target update."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from train.networks import Actor, Critic
+from train.replay import Transition
+
+NoiseKind = Literal["gaussian", "ou"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerConfig:
+    """DDPG settings; defaults are Table 4.2 and the thesis's layer sizes.
+
+    Attributes:
+      actor_lr, critic_lr: Adam step sizes.
+      gamma: discount factor.
+      tau: soft target update rate (Eq. 2.14).
+      batch_size: minibatch per gradient step (over all devices).
+      updates_per_step: gradient steps per vectorised env step (all ``num_envs`` envs).
+      buffer_capacity: replay transitions kept (FIFO).
+      warmup_steps: env steps (per env) of uniform random actions before learning.
+      noise: ``"gaussian"`` or ``"ou"`` (Ornstein-Uhlenbeck) exploration, per env.
+      noise_scale: standard deviation of the noise (OU: of its stationary law).
+      noise_decay_steps: linear decay of the scale to ``noise_final_scale`` over this many
+        env steps (per env); 0 keeps it constant.
+      ou_theta: OU mean-reversion rate per step.
+      reward_scale: rewards are multiplied by this before the critic sees them.
+      actor_hidden, critic_hidden: layer widths.
+    """
+
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.001
+    batch_size: int = 256
+    updates_per_step: int = 1
+    buffer_capacity: int = 1_000_000
+    warmup_steps: int = 0
+    noise: NoiseKind = "gaussian"
+    noise_scale: float = 0.1
+    noise_final_scale: float = 0.1
+    noise_decay_steps: int = 0
+    ou_theta: float = 0.15
+    reward_scale: float = 1.0
+    actor_hidden: tuple[int, ...] = (512, 256, 128)
+    critic_hidden: tuple[int, ...] = (400, 300)
+
+    def __post_init__(self):
+        checks = {
+            "actor_lr": self.actor_lr > 0,
+            "critic_lr": self.critic_lr > 0,
+            "gamma": 0 <= self.gamma <= 1,
+            "tau": 0 < self.tau <= 1,
+            "batch_size": self.batch_size >= 1,
+            "updates_per_step": self.updates_per_step >= 0,
+            "buffer_capacity": self.buffer_capacity >= 1,
+            "warmup_steps": self.warmup_steps >= 0,
+            "noise": self.noise in ("gaussian", "ou"),
+            "noise_scale": self.noise_scale >= 0,
+            "noise_final_scale": self.noise_final_scale >= 0,
+            "noise_decay_steps": self.noise_decay_steps >= 0,
+            "ou_theta": 0 < self.ou_theta <= 1,
+            "reward_scale": self.reward_scale > 0,
+            "actor_hidden": len(self.actor_hidden) > 0 and min(self.actor_hidden) > 0,
+            "critic_hidden": len(self.critic_hidden) > 0 and min(self.critic_hidden) > 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"learner.{name} has an invalid value: {getattr(self, name)!r}")
+
+
+@struct.dataclass
+class AgentState:
+    """Parameters and optimiser states of the actor, the critic and their targets."""
+
+    actor: dict
+    critic: dict
+    target_actor: dict
+    target_critic: dict
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+
+
+class DDPG:
+    """The networks and optimisers of one learner; all methods are pure and jittable."""
+
+    def __init__(self, config: LearnerConfig, obs_size: int, action_size: int):
+        self.config = config
+        self.obs_size = obs_size
+        self.action_size = action_size
+        self.actor = Actor(action_size, config.actor_hidden)
+        self.critic = Critic(config.critic_hidden)
+        self.actor_tx = optax.adam(config.actor_lr)
+        self.critic_tx = optax.adam(config.critic_lr)
+
+    def init(self, key: jax.Array) -> AgentState:
+        k_a, k_c = jax.random.split(key)
+        obs = jnp.zeros((1, self.obs_size))
+        act = jnp.zeros((1, self.action_size))
+        actor = self.actor.init(k_a, obs)
+        critic = self.critic.init(k_c, obs, act)
+        return AgentState(
+            actor=actor,
+            critic=critic,
+            target_actor=actor,
+            target_critic=critic,
+            actor_opt=self.actor_tx.init(actor),
+            critic_opt=self.critic_tx.init(critic),
+        )
+
+    def act(self, actor_params: dict, obs: jax.Array) -> jax.Array:
+        return self.actor.apply(actor_params, obs)
+
+    def critic_loss(self, critic_params: dict, agent: AgentState, batch: Transition) -> jax.Array:
+        """``L = mean (y - q(S, A))^2``, ``y = r + gamma (1 - terminated) q'(S', pi'(S'))``."""
+        c = self.config
+        next_action = self.actor.apply(agent.target_actor, batch.next_obs)
+        next_q = self.critic.apply(agent.target_critic, batch.next_obs, next_action)
+        target = c.reward_scale * batch.reward + c.gamma * (1.0 - batch.terminated) * next_q
+        q = self.critic.apply(critic_params, batch.obs, batch.action)
+        return jnp.mean(jnp.square(jax.lax.stop_gradient(target) - q))
+
+    def actor_loss(self, actor_params: dict, critic_params: dict, batch: Transition) -> jax.Array:
+        """``-mean q(S, pi(S))``: ascending the deterministic policy gradient."""
+        return -jnp.mean(
+            self.critic.apply(critic_params, batch.obs, self.actor.apply(actor_params, batch.obs))
+        )
+
+    def update_critic(self, agent: AgentState, batch: Transition) -> tuple[AgentState, jax.Array]:
+        loss, grads = jax.value_and_grad(self.critic_loss)(agent.critic, agent, batch)
+        updates, opt = self.critic_tx.update(grads, agent.critic_opt, agent.critic)
+        return agent.replace(
+            critic=optax.apply_updates(agent.critic, updates), critic_opt=opt
+        ), loss
+
+    def update_actor(self, agent: AgentState, batch: Transition) -> tuple[AgentState, jax.Array]:
+        loss, grads = jax.value_and_grad(self.actor_loss)(agent.actor, agent.critic, batch)
+        updates, opt = self.actor_tx.update(grads, agent.actor_opt, agent.actor)
+        return agent.replace(actor=optax.apply_updates(agent.actor, updates), actor_opt=opt), loss
+
+    def soft_update(self, agent: AgentState) -> AgentState:
+        """``theta' <- tau theta + (1 - tau) theta'`` for both networks (Eq. 2.14)."""
+        tau = self.config.tau
+        mix = lambda t, s: (1 - tau) * t + tau * s
+        return agent.replace(
+            target_actor=jax.tree.map(mix, agent.target_actor, agent.actor),
+            target_critic=jax.tree.map(mix, agent.target_critic, agent.critic),
+        )
+
+    def update(self, agent: AgentState, batch: Transition) -> tuple[AgentState, dict]:
+        """One gradient step of Algorithm 1: critic, then actor, then targets."""
+        agent, critic_loss = self.update_critic(agent, batch)
+        agent, actor_loss = self.update_actor(agent, batch)
+        agent = self.soft_update(agent)
+        return agent, {"loss/critic": critic_loss, "loss/actor": actor_loss}

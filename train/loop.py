@@ -1,0 +1,397 @@
+"""The mass-parallel DDPG training loop: collect, insert, update, as one jitted ``lax.scan``.
+
+One *iteration* steps all ``num_envs`` envs once (``num_envs`` env steps), inserts the
+transitions into the replay buffer and takes ``updates_per_step`` gradient steps. A *chunk*
+of iterations is one jitted scan; the host runs only between chunks (logging, evaluation,
+checkpoints). ``--seeds N`` vmaps whole runs over a leading seed axis. On a device mesh the
+envs and the buffer are sharded along the ``data`` axis and the parameters replicated; XLA
+then averages the gradients over devices (the mesh is the only place devices appear).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import State
+from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+import envs
+from nebjax.wrapper import AutoResetWrapper
+from train.ddpg import DDPG, AgentState, LearnerConfig
+from train.replay import ReplayBuffer, Transition, buffer_init, buffer_insert, buffer_sample
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """What to train, how long, and how often to log, evaluate and checkpoint.
+
+    Step counts are env steps summed over the parallel envs.
+    """
+
+    env: str = "reacher2d"
+    num_envs: int = 1024
+    total_steps: int = 2_048_000
+    seed: int = 0
+    seeds: int = 1
+    log_every: int = 102_400
+    eval_every: int = 512_000
+    eval_envs: int = 1000
+    checkpoint_every: int = 512_000
+    episode_length: int = 0  # 0: the env's registered length
+    max_seconds: float = 0.0  # stop (checkpoint, plots) after the chunk that passes this; 0: off
+
+    def __post_init__(self):
+        if self.env not in envs.names():
+            raise ValueError(f"--env: unknown env {self.env!r}; registered: {envs.names()}")
+        positive = ("num_envs", "total_steps", "seeds", "log_every", "eval_envs")
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("eval_every", "checkpoint_every", "episode_length", "max_seconds"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name} must be >= 0, got {getattr(self, name)}")
+        if self.log_every % self.num_envs:
+            raise ValueError(
+                f"--log_every ({self.log_every}) must be a multiple of --num_envs ({self.num_envs})"
+            )
+        for name in ("eval_every", "checkpoint_every", "total_steps"):
+            if getattr(self, name) % self.log_every:
+                raise ValueError(
+                    f"--{name} ({getattr(self, name)}) must be a multiple of --log_every "
+                    f"({self.log_every})"
+                )
+
+    @property
+    def iterations_per_chunk(self) -> int:
+        return self.log_every // self.num_envs
+
+    @property
+    def num_chunks(self) -> int:
+        return self.total_steps // self.log_every
+
+
+@struct.dataclass
+class LoopState:
+    """Everything a run carries between iterations; one pytree, checkpointed whole."""
+
+    agent: AgentState
+    env_state: State
+    buffer: ReplayBuffer
+    noise: jax.Array  # (num_envs, action_size): OU state
+    episode_return: jax.Array  # (num_envs,)
+    rng: jax.Array
+    iteration: jax.Array  # ()
+
+
+STAT_KEYS = (
+    "episodes",
+    "return_sum",
+    "length_sum",
+    "depleted",
+    "success_episodes",
+    "episode_energy_out_sum",
+    "episode_max_energy_sum",
+    "truncated",
+)
+
+
+def make_env(config: TrainConfig, tank: dict | None = None, **overrides):
+    """The training env: NEB task, time limit, vmap, fresh-key auto-reset."""
+    spec = envs.spec(config.env)
+    length = config.episode_length or spec.episode_length
+    env = envs.make(config.env, tank=tank, **overrides)
+    return AutoResetWrapper(VmapWrapper(EpisodeWrapper(env, length, 1))), env, length
+
+
+class Trainer:
+    """Builds the pure functions of one training run; holds no mutable state."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        learner: LearnerConfig,
+        tank: dict | None = None,
+        env_overrides: dict | None = None,
+        mesh: Mesh | None = None,
+    ):
+        self.config = config
+        self.learner = learner
+        self.env, self.neb_env, self.episode_length = make_env(
+            config, tank, **(env_overrides or {})
+        )
+        self.eval_env = envs.make(
+            config.env,
+            tank=tank,
+            mode="inference",
+            on_depletion="continue",
+            **(env_overrides or {}),
+        )
+        self.obs_size = self.neb_env.observation_size
+        self.action_size = self.neb_env.action_size
+        self.ddpg = DDPG(learner, self.obs_size, self.action_size)
+        self.mesh = mesh
+        if mesh is not None:
+            n = mesh.devices.size
+            for name, value in (
+                ("num_envs", config.num_envs),
+                ("learner.buffer_capacity", learner.buffer_capacity),
+            ):
+                if value % n:
+                    raise ValueError(f"--{name} ({value}) must be a multiple of the {n} devices")
+        if learner.buffer_capacity < config.num_envs:
+            raise ValueError(
+                f"--learner.buffer_capacity ({learner.buffer_capacity}) must be >= --num_envs "
+                f"({config.num_envs})"
+            )
+
+    # ---- state -------------------------------------------------------------------------
+    def init(self, key: jax.Array) -> LoopState:
+        k_agent, k_env, k_run = jax.random.split(key, 3)
+        agent = self.ddpg.init(k_agent)
+        env_state = self.env.reset(jax.random.split(k_env, self.config.num_envs))
+        example = Transition(
+            obs=jnp.zeros((self.obs_size,)),
+            action=jnp.zeros((self.action_size,)),
+            reward=jnp.zeros(()),
+            next_obs=jnp.zeros((self.obs_size,)),
+            terminated=jnp.zeros(()),
+        )
+        return LoopState(
+            agent=agent,
+            env_state=env_state,
+            buffer=buffer_init(example, self.learner.buffer_capacity),
+            noise=jnp.zeros((self.config.num_envs, self.action_size)),
+            episode_return=jnp.zeros((self.config.num_envs,)),
+            rng=k_run,
+            iteration=jnp.zeros((), jnp.int32),
+        )
+
+    def init_runs(self) -> LoopState:
+        """One state per seed, stacked on a leading axis when ``seeds > 1``; sharded."""
+        c = self.config
+        if c.seeds == 1:
+            state = jax.jit(self.init)(jax.random.PRNGKey(c.seed))
+        else:
+            keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(c.seed, c.seed + c.seeds))
+            state = jax.jit(jax.vmap(self.init))(keys)
+        return self.shard(state)
+
+    def shard(self, state: LoopState) -> LoopState:
+        """Put env and buffer leaves on the mesh's ``data`` axis, the rest replicated."""
+        if self.mesh is None:
+            return state
+        batched = self.config.seeds > 1
+        sizes = {self.config.num_envs, self.learner.buffer_capacity}
+
+        def place(x):
+            axis = 1 if batched else 0
+            if jnp.ndim(x) > axis and x.shape[axis] in sizes:
+                spec = [None] * jnp.ndim(x)
+                spec[axis] = "data"
+                return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec(*spec)))
+            return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec()))
+
+        return jax.tree.map(place, state)
+
+    # ---- one iteration -----------------------------------------------------------------
+    def noise_scale(self, iteration: jax.Array) -> jax.Array:
+        lc = self.learner
+        if lc.noise_decay_steps == 0:
+            return jnp.asarray(lc.noise_scale)
+        frac = jnp.clip(iteration / lc.noise_decay_steps, 0.0, 1.0)
+        return lc.noise_scale + frac * (lc.noise_final_scale - lc.noise_scale)
+
+    def explore(self, ls: LoopState, obs: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Policy action plus per-env Gaussian or OU noise (Eq. 2.13), clipped to [-1, 1]."""
+        lc = self.learner
+        k_noise, k_uniform = jax.random.split(key)
+        scale = self.noise_scale(ls.iteration)
+        white = jax.random.normal(k_noise, ls.noise.shape)
+        if lc.noise == "ou":
+            th = lc.ou_theta
+            noise = (1 - th) * ls.noise + scale * jnp.sqrt(2 * th - th * th) * white
+        else:
+            noise = scale * white
+        action = jnp.clip(self.ddpg.act(ls.agent.actor, obs) + noise, -1.0, 1.0)
+        random = jax.random.uniform(k_uniform, action.shape, minval=-1.0, maxval=1.0)
+        action = jnp.where(ls.iteration < lc.warmup_steps, random, action)
+        return action, noise
+
+    def iteration(self, ls: LoopState, _=None) -> tuple[LoopState, dict]:
+        rng, k_act, k_upd = jax.random.split(ls.rng, 3)
+        state = ls.env_state
+        action, noise = self.explore(ls, state.obs, k_act)
+        nstate = self.env.step(state, action)
+        truncated = nstate.info["truncation"]
+        done = nstate.done
+        terminated = done * (1.0 - truncated)
+        # A done env's noise process restarts with its new episode.
+        noise = noise * (1.0 - done)[:, None]
+        transition = Transition(
+            obs=state.obs,
+            action=action,
+            reward=nstate.reward,
+            next_obs=nstate.info["terminal_obs"],
+            terminated=terminated,
+        )
+        buffer = buffer_insert(ls.buffer, transition)
+
+        episode_return = ls.episode_return + nstate.reward
+        m = nstate.metrics
+        length = nstate.info["episode_metrics"]["length"]
+        stats = {
+            "episodes": jnp.sum(done),
+            "return_sum": jnp.sum(done * episode_return),
+            "length_sum": jnp.sum(done * length),
+            "depleted": jnp.sum(done * m["tank/depleted"]),
+            "truncated": jnp.sum(truncated),
+            "success_episodes": jnp.sum(
+                done * (nstate.info["episode_metrics"].get("success", 0.0) > 0)
+            ),
+            "episode_energy_out_sum": jnp.sum(done * m["tank/episode_energy_out"]),
+            "episode_max_energy_sum": jnp.sum(done * m["tank/episode_max_energy"]),
+            "max_energy": jnp.max(m["tank/energy"]),
+        }
+        episode_return = episode_return * (1.0 - done)
+
+        learn = (ls.iteration + 1 >= self.learner.warmup_steps) & (
+            buffer.size >= self.learner.batch_size
+        )
+
+        def update(agent, key):
+            batch = buffer_sample(buffer, key, self.learner.batch_size)
+            return self.ddpg.update(agent, batch)
+
+        keys = jax.random.split(k_upd, self.learner.updates_per_step)
+        new_agent, losses = jax.lax.scan(update, ls.agent, keys)
+        agent = jax.tree.map(lambda n, o: jnp.where(learn, n, o), new_agent, ls.agent)
+        stats["loss/critic"] = jnp.mean(losses["loss/critic"]) if keys.shape[0] else jnp.zeros(())
+        stats["loss/actor"] = jnp.mean(losses["loss/actor"]) if keys.shape[0] else jnp.zeros(())
+        stats["learning"] = learn.astype(jnp.float32)
+        return (
+            LoopState(
+                agent=agent,
+                env_state=nstate,
+                buffer=buffer,
+                noise=noise,
+                episode_return=episode_return,
+                rng=rng,
+                iteration=ls.iteration + 1,
+            ),
+            stats,
+        )
+
+    def chunk(self, ls: LoopState) -> tuple[LoopState, dict]:
+        """``iterations_per_chunk`` iterations in one scan; stats summed (max for levels)."""
+        ls, stats = jax.lax.scan(self.iteration, ls, None, self.config.iterations_per_chunk)
+        out = {k: jnp.sum(v) for k, v in stats.items() if k in STAT_KEYS}
+        out["max_energy"] = jnp.max(stats["max_energy"])
+        for k in ("loss/critic", "loss/actor", "learning"):
+            out[k] = jnp.mean(stats[k])
+        return ls, out
+
+    def chunk_fn(self):
+        """The jitted chunk, vmapped over seeds when there are several."""
+        fn = self.chunk if self.config.seeds == 1 else jax.vmap(self.chunk)
+        return jax.jit(fn, donate_argnums=0)
+
+    # ---- evaluation --------------------------------------------------------------------
+    def evaluate(self, actor_params: dict, key: jax.Array) -> dict:
+        """Inference-mode rollouts without noise (Algorithm 3, decoupled arms keep simulating).
+
+        Success (reacher): the end effector comes within 0.05 m of the target and then stays
+        within 0.1 m of it on average until the episode ends.
+        """
+        n, length = self.config.eval_envs, self.episode_length
+        env = self.eval_env
+        state = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def body(state, _):
+            action = self.ddpg.act(actor_params, state.obs)
+            nstate = jax.vmap(env.step)(state, action)
+            rec = (
+                nstate.metrics.get("distance", jnp.zeros(n)),
+                nstate.info["tank"].energy,
+                nstate.reward,
+            )
+            return nstate, rec
+
+        state, (distance, energy, reward) = jax.lax.scan(body, state, None, length)
+        near = distance < 0.05
+        reached = jnp.any(near, axis=0)
+        first = jnp.argmax(near, axis=0)
+        after = jnp.arange(length)[:, None] >= first[None, :]
+        mean_after = jnp.sum(distance * after, 0) / jnp.maximum(jnp.sum(after, 0), 1)
+        success = reached & (mean_after < 0.1)
+        tank = state.info["tank"]
+        return {
+            "eval/success_rate": jnp.mean(success),
+            "eval/reached_rate": jnp.mean(reached),
+            "eval/return": jnp.mean(jnp.sum(reward, 0)),
+            "eval/final_distance": jnp.mean(distance[-1]),
+            "eval/depleted_rate": jnp.mean(jnp.any(energy <= 0, axis=0)),
+            "eval/max_energy": jnp.max(energy),
+            "eval/energy_out": jnp.mean(tank.total_energy_out),
+        }
+
+    def evaluate_fn(self):
+        fn = self.evaluate if self.config.seeds == 1 else jax.vmap(self.evaluate)
+        return jax.jit(fn)
+
+
+def maybe_initialize_distributed() -> bool:
+    """Call ``jax.distributed.initialize()`` when a multi-host launch sets the usual variables.
+
+    Recognised: ``JAX_COORDINATOR_ADDRESS`` (with ``JAX_NUM_PROCESSES`` and
+    ``JAX_PROCESS_ID``), or a SLURM/Open MPI environment, which JAX detects by itself.
+    """
+    keys = ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE")
+    if not any(k in os.environ for k in keys):
+        return False
+    if "JAX_COORDINATOR_ADDRESS" in os.environ:
+        jax.distributed.initialize(
+            coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
+            num_processes=int(os.environ.get("JAX_NUM_PROCESSES", "1")),
+            process_id=int(os.environ.get("JAX_PROCESS_ID", "0")),
+        )
+    else:
+        jax.distributed.initialize()
+    return True
+
+
+def make_mesh(num_devices: int | None = None) -> Mesh | None:
+    """A 1-D ``data`` mesh over all (or the first ``num_devices``) devices; None for one."""
+    devices = jax.devices()
+    if num_devices is not None:
+        if num_devices > len(devices):
+            raise ValueError(f"--devices {num_devices}: only {len(devices)} visible")
+        devices = devices[:num_devices]
+    if len(devices) == 1:
+        return None
+    return Mesh(np.asarray(devices), ("data",))
+
+
+def host_stats(stats: dict[str, Any]) -> dict[str, float]:
+    """Per-chunk sums to per-episode means (on the host, after one device_get)."""
+    s = jax.device_get(stats)
+    episodes = np.maximum(np.asarray(s["episodes"], np.float64), 1)
+    out = {
+        "episodes": np.asarray(s["episodes"], np.float64),
+        "return": np.asarray(s["return_sum"]) / episodes,
+        "episode_length": np.asarray(s["length_sum"]) / episodes,
+        "depleted_fraction": np.asarray(s["depleted"]) / episodes,
+        "truncated_fraction": np.asarray(s["truncated"]) / episodes,
+        "episode_energy_out": np.asarray(s["episode_energy_out_sum"]) / episodes,
+        "episode_max_energy": np.asarray(s["episode_max_energy_sum"]) / episodes,
+        "max_energy": np.asarray(s["max_energy"]),
+        "loss/critic": np.asarray(s["loss/critic"]),
+        "loss/actor": np.asarray(s["loss/actor"]),
+    }
+    return {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in out.items()}
