@@ -15,7 +15,6 @@ import platform
 import time
 
 import jax
-import jax.numpy as jnp
 from mujoco import mjx
 
 import envs
@@ -70,7 +69,11 @@ def measure(reset, step, action_size: int, num_envs: int, steps: int) -> dict:
 
 def device_name() -> str:
     d = jax.devices()[0]
-    return d.device_kind if d.platform != "cpu" else f"cpu ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
+    return (
+        d.device_kind
+        if d.platform != "cpu"
+        else f"cpu ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
+    )
 
 
 def main(argv=None) -> None:
@@ -101,7 +104,9 @@ def main(argv=None) -> None:
                 row[v] = {"error": f"{type(e).__name__}: {str(e)[:200]}"}
             print(v, n, row[v].get("env_steps_per_second"), flush=True)
         for a, b in (("neb", "task"), ("neb", "engine"), ("neb_augmented", "task")):
-            if "env_steps_per_second" in row.get(a, {}) and "env_steps_per_second" in row.get(b, {}):
+            if "env_steps_per_second" in row.get(a, {}) and "env_steps_per_second" in row.get(
+                b, {}
+            ):
                 row[f"ratio_{a}_over_{b}"] = (
                     row[a]["env_steps_per_second"] / row[b]["env_steps_per_second"]
                 )
