@@ -15,6 +15,7 @@ import platform
 import time
 
 import jax
+import jax.numpy as jnp
 from mujoco import mjx
 
 import envs
@@ -46,7 +47,9 @@ def measure(reset, step, action_size: int, num_envs: int, steps: int) -> dict:
             return jax.vmap(step)(state, a), ()
 
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-        return jax.tree.leaves(state)[0]
+        # Reduce over every float leaf so XLA cannot drop any part of the step as dead code.
+        leaves = [x for x in jax.tree.leaves(state) if jnp.issubdtype(x.dtype, jnp.floating)]
+        return sum(jnp.sum(x) for x in leaves)
 
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()

@@ -25,6 +25,33 @@ from nebjax.tank import TankConfig
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
 
+# Per-env training recipes applied under the user's flags. The reacher's is Table 4.2 with
+# two changes measured on an H100 (benchmarks/results/reacher2d-train-h100*): at 1024 envs and
+# 16 updates per step, actor lr 1e-3 saturates the tanh actor at +-1 (every episode depletes),
+# 1e-4 learns; rewards are scaled by 0.1 and tau is 0.005.
+RECIPES = {
+    "reacher2d": {
+        "train": {
+            "num_envs": 1024,
+            "total_steps": 12_288_000,
+            "log_every": 204_800,
+            "eval_every": 4_096_000,
+            "checkpoint_every": 4_096_000,
+        },
+        "learner": {
+            "actor_lr": 1e-4,
+            "batch_size": 512,
+            "updates_per_step": 16,
+            "tau": 0.005,
+            "reward_scale": 0.1,
+            "noise_scale": 0.2,
+            "noise_final_scale": 0.05,
+            "noise_decay_steps": 20_000,
+            "buffer_capacity": 2_048_000,
+        },
+    }
+}
+
 
 def _parse_value(text: str, kind: type, flag: str):
     try:
@@ -163,6 +190,9 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             f"nebjax: error: --env: unknown env {env_name!r}; registered: {envs.names()}"
         )
     train, learner, tank, env = parse_overrides(pairs, env_name)
+    recipe = RECIPES.get(env_name, {}) if not saved else {}
+    train = {**recipe.get("train", {}), "env": env_name, **train}
+    learner = {**recipe.get("learner", {}), **learner}
     if saved:
         train = {**saved["train"], **train}
         learner = {**saved["learner"], **learner}
