@@ -261,7 +261,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         if tc.eval_every and steps % tc.eval_every == 0:
             ev = jax.device_get(
                 evaluate(
-                    state.agent.actor if tc.seeds == 1 else state.agent.actor,
+                    state.agent.actor,
                     eval_key if tc.seeds == 1 else jax.random.split(eval_key, tc.seeds),
                 )
             )
