@@ -1,17 +1,20 @@
 """Env throughput: bare ``mjx.step`` engine limit, task env without the tank, NEB env.
 
-Usage: ``python -m benchmarks.throughput --out benchmarks/results/cpu-2core.json``
-``--num_envs 1,64,1024`` ``--steps 100``. Each variant is one jitted ``lax.scan`` of random
-actions; compile time (``.lower().compile()``) and steady state are timed separately. The JSON
-is rewritten after every measurement, so a run cut short keeps what it measured.
+Each variant is one jitted ``lax.scan`` of uniformly random actions over ``num_envs`` vmapped
+envs. Compile time (``.lower().compile()``) and steady state are timed separately; the steady
+state is the median of ``repeats`` runs after one warm-up run. The scan's result reduces every
+float leaf of the final state, so XLA cannot drop any part of the step as dead code.
+
+Variants: ``engine`` (``n_substeps`` calls of ``mjx.step`` on the task's model, nothing else),
+``task`` (the task env, no tank), ``neb`` (NEB wrapper in learning mode, plain observation and
+reward), ``neb_augmented`` (NEB wrapper with the tank in observation and reward: what training
+uses). Run alone: ``python -m benchmarks.throughput --out FILE.json``; ``benchmarks.suite``
+runs it as one section.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
 
 import jax
@@ -19,9 +22,21 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 import envs
+from benchmarks.common import (
+    device_info,
+    median_time,
+    peak_bytes,
+    program_bytes,
+    versions,
+    write_json,
+)
+
+VARIANTS = ("engine", "task", "neb", "neb_augmented")
+RATIOS = (("neb", "task"), ("neb_augmented", "task"), ("neb", "engine"), ("task", "engine"))
 
 
-def _variants(name: str):
+def variants(name: str) -> tuple[dict, int]:
+    """``{variant: (reset, step)}`` for one registered env, and its action size."""
     bare = envs.make(name, neb=False)
     neb_plain = envs.make(name, augment_obs=False, augment_reward=False)
     neb = envs.make(name)
@@ -38,7 +53,9 @@ def _variants(name: str):
     }, bare.action_size
 
 
-def measure(reset, step, action_size: int, num_envs: int, steps: int) -> dict:
+def rollout_fn(reset, step, action_size: int, num_envs: int, steps: int):
+    """``key -> scalar``: reset ``num_envs`` envs, step them ``steps`` times, reduce the state."""
+
     def run(key):
         state = jax.vmap(reset)(jax.random.split(key, num_envs))
 
@@ -47,77 +64,100 @@ def measure(reset, step, action_size: int, num_envs: int, steps: int) -> dict:
             return jax.vmap(step)(state, a), ()
 
         state, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-        # Reduce over every float leaf so XLA cannot drop any part of the step as dead code.
         leaves = [x for x in jax.tree.leaves(state) if jnp.issubdtype(x.dtype, jnp.floating)]
         return sum(jnp.sum(x) for x in leaves)
 
+    return run
+
+
+def measure(reset, step, action_size: int, num_envs: int, steps: int, repeats: int = 3) -> dict:
+    run = rollout_fn(reset, step, action_size, num_envs, steps)
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
     compiled = jax.jit(run).lower(key).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(key))  # warm
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(jax.random.PRNGKey(1)))
-    run_s = time.perf_counter() - t0
-    stats = jax.devices()[0].memory_stats() or {}
+    jax.block_until_ready(compiled(key))  # warm-up
+    keys = iter(jax.random.split(jax.random.PRNGKey(1), repeats))
+    run_s, all_s = median_time(lambda: jax.block_until_ready(compiled(next(keys))), repeats)
     return {
         "num_envs": num_envs,
         "steps": steps,
         "compile_seconds": compile_s,
         "run_seconds": run_s,
+        "run_seconds_all": all_s,
         "env_steps_per_second": num_envs * steps / run_s,
-        "peak_bytes": stats.get("peak_bytes_in_use"),
+        "program_bytes": program_bytes(compiled),
+        "peak_bytes_so_far": peak_bytes(),
     }
 
 
-def device_name() -> str:
-    d = jax.devices()[0]
-    return (
-        d.device_kind
-        if d.platform != "cpu"
-        else f"cpu ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
-    )
+def add_ratios(row: dict) -> None:
+    for a, b in RATIOS:
+        ra, rb = row.get(a, {}), row.get(b, {})
+        if "env_steps_per_second" in ra and "env_steps_per_second" in rb:
+            row[f"ratio_{a}_over_{b}"] = ra["env_steps_per_second"] / rb["env_steps_per_second"]
+
+
+def run_section(
+    env: str,
+    num_envs: list[int],
+    steps: int | dict[int, int],
+    names: tuple[str, ...] = VARIANTS,
+    repeats: int = 3,
+    on_row=None,
+) -> list[dict]:
+    """Measure every variant at every size; ``on_row(rows)`` after each size (progressive)."""
+    table, action_size = variants(env)
+    rows = []
+    for n in num_envs:
+        row = {"num_envs": n}
+        for v in names:
+            reset, step = table[v]
+            k = steps[n] if isinstance(steps, dict) else steps
+            try:
+                row[v] = measure(reset, step, action_size, n, k, repeats)
+            except Exception as e:  # out of memory at large sizes: record it and go on
+                row[v] = {"error": f"{type(e).__name__}: {str(e)[:300]}"}
+            print(
+                f"throughput {env} {v:14s} {n:6d} envs: "
+                f"{row[v].get('env_steps_per_second', float('nan')):12.0f} env-steps/s "
+                f"(compile {row[v].get('compile_seconds', float('nan')):.1f}s)",
+                flush=True,
+            )
+        add_ratios(row)
+        rows.append(row)
+        if on_row:
+            on_row(rows)
+    return rows
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="JSON file to (re)write after every size")
     p.add_argument("--env", default="reacher2d")
     p.add_argument("--num_envs", default="1,64,1024")
     p.add_argument("--steps", type=int, default=100)
-    p.add_argument("--variants", default="engine,task,neb,neb_augmented")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--variants", default=",".join(VARIANTS))
     args = p.parse_args(argv)
-    import importlib.metadata as md
+    names = tuple(args.variants.split(","))
+    unknown = [v for v in names if v not in VARIANTS]
+    if unknown:
+        p.error(f"--variants: unknown {unknown}; known: {list(VARIANTS)}")
+    result = {**device_info(), "versions": versions(), "env": args.env}
 
-    result = {
-        "device": device_name(),
-        "platform": jax.devices()[0].platform,
-        "versions": {k: md.version(k) for k in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax")},
-        "env": args.env,
-        "throughput": [],
-    }
-    variants, action_size = _variants(args.env)
-    for n in (int(x) for x in args.num_envs.split(",")):
-        row = {"num_envs": n}
-        for v in args.variants.split(","):
-            reset, step = variants[v]
-            try:
-                row[v] = measure(reset, step, action_size, n, args.steps)
-            except Exception as e:  # out of memory at large sizes: record and go on
-                row[v] = {"error": f"{type(e).__name__}: {str(e)[:200]}"}
-            print(v, n, row[v].get("env_steps_per_second"), flush=True)
-        for a, b in (("neb", "task"), ("neb", "engine"), ("neb_augmented", "task")):
-            if "env_steps_per_second" in row.get(a, {}) and "env_steps_per_second" in row.get(
-                b, {}
-            ):
-                row[f"ratio_{a}_over_{b}"] = (
-                    row[a]["env_steps_per_second"] / row[b]["env_steps_per_second"]
-                )
-        result["throughput"].append(row)
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out + ".tmp", "w") as f:
-            json.dump(result, f, indent=2)
-        os.replace(args.out + ".tmp", args.out)
+    def save(rows):
+        result["throughput"] = rows
+        write_json(args.out, result)
+
+    run_section(
+        args.env,
+        [int(x) for x in args.num_envs.split(",")],
+        args.steps,
+        names,
+        args.repeats,
+        save,
+    )
 
 
 if __name__ == "__main__":

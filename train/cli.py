@@ -22,6 +22,7 @@ import numpy as np
 import envs
 from envs.registry import TANK_ALIASES, resolve_tank
 from nebjax.tank import TankConfig
+from train import PROCESS_START
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
 
@@ -219,7 +220,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     from train import checkpoint, plots
     from train.loop import Trainer, host_stats, make_mesh, maybe_initialize_distributed
 
-    t_start = time.time()
+    t_start = PROCESS_START
     maybe_initialize_distributed()
     try:
         mesh = make_mesh(args.devices)
@@ -245,7 +246,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         disable=args.quiet,
         mininterval=1.0,
     )
-    solved_at = None
+    solved_at = np.full(tc.seeds, np.nan)  # per seed: first eval at >= solve_rate success
     for i in range(start_chunk, tc.num_chunks):
         t0 = time.time()
         state, stats = chunk(state)
@@ -268,13 +269,16 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             row.update(
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
-            rate = np.min(np.asarray(ev["eval/success_rate"]))
-            if solved_at is None and rate >= 0.9:
-                solved_at = row["wall_time"]
-                row["solved_wall_time"] = solved_at
+            row["eval_wall_time"] = time.time() - t_start  # this evaluation included
+            rate = np.atleast_1d(np.asarray(ev["eval/success_rate"]))
+            newly = np.isnan(solved_at) & (rate >= tc.solve_rate)
+            solved_at[newly] = row["eval_wall_time"]
+            if newly.any():
+                row["solved_wall_time"] = [None if np.isnan(x) else float(x) for x in solved_at]
         _write_metrics(run_dir, [row])
         out_of_time = bool(tc.max_seconds) and time.time() - t_start > tc.max_seconds
-        last = i == tc.num_chunks - 1 or out_of_time
+        all_solved = tc.stop_when_solved and not np.isnan(solved_at).any()
+        last = i == tc.num_chunks - 1 or out_of_time or all_solved
         if tc.checkpoint_every and steps % tc.checkpoint_every == 0 or last:
             checkpoint.save(run_dir, steps, state)
         ret = row["return"] if tc.seeds == 1 else float(np.mean(row["return"]))
@@ -290,11 +294,15 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         if out_of_time:
             print(f"stopping: --max_seconds {tc.max_seconds} reached at step {steps}")
             break
+        if all_solved:
+            print(f"stopping: every seed reached {tc.solve_rate:.0%} eval success (step {steps})")
+            break
     bar.close()
     plots.training_plots(run_dir, emax=float(resolve_tank(envs.spec(tc.env).tank, tank).e_max))
+    solved = [f"{x:.1f}s" if not np.isnan(x) else "not solved" for x in solved_at]
     print(
-        f"run dir: {run_dir}  wall time {time.time() - t_start:.1f}s"
-        + (f"  solved at {solved_at:.1f}s" if solved_at else "")
+        f"run dir: {run_dir}  wall time {time.time() - t_start:.1f}s  "
+        f"time to {tc.solve_rate:.0%} eval success: {', '.join(solved)}"
     )
     return 0
 

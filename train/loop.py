@@ -46,6 +46,8 @@ class TrainConfig:
     checkpoint_every: int = 512_000
     episode_length: int = 0  # 0: the env's registered length
     max_seconds: float = 0.0  # stop (checkpoint, plots) after the chunk that passes this; 0: off
+    solve_rate: float = 0.9  # eval success rate that counts as solved (time-to-solve)
+    stop_when_solved: bool = False  # stop once every seed has reached solve_rate
 
     def __post_init__(self):
         if self.env not in envs.names():
@@ -54,6 +56,10 @@ class TrainConfig:
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 < self.solve_rate <= 1.0:
+            raise ValueError(f"--solve_rate must be in (0, 1], got {self.solve_rate}")
+        if self.stop_when_solved and not self.eval_every:
+            raise ValueError("--stop_when_solved needs --eval_every > 0 (solved is an eval result)")
         for name in ("eval_every", "checkpoint_every", "episode_length", "max_seconds"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name} must be >= 0, got {getattr(self, name)}")

@@ -1,0 +1,107 @@
+"""What every benchmark records: the device, versions, timing helpers and atomic JSON writes."""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+PACKAGES = (
+    "jax",
+    "jaxlib",
+    "mujoco",
+    "mujoco-mjx",
+    "brax",
+    "flax",
+    "optax",
+    "gymnasium",
+    "stable-baselines3",
+    "torch",
+)
+
+
+def versions() -> dict[str, str | None]:
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def cpu_name() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def device_info() -> dict:
+    """The first JAX device, named the way result files are (``h100``, ``cpu-2core``)."""
+    import jax
+
+    d = jax.devices()[0]
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if d.platform == "cpu":
+        name, slug = f"CPU: {cpu_name()} ({cores} cores)", f"cpu-{cores}core"
+    else:
+        name = d.device_kind
+        slug = next(
+            (k.lower() for k in ("H100", "H200", "A100", "B200", "L4", "T4") if k in name),
+            name.lower().replace(" ", "-"),
+        )
+    return {
+        "device": name,
+        "slug": slug,
+        "platform": d.platform,
+        "device_count": jax.device_count(),
+        "host_cpu": f"{cpu_name()} ({cores} cores)",
+    }
+
+
+def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[float]]:
+    """Median wall-clock of ``repeats`` calls of ``fn`` (which must block until done)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times
+
+
+def program_bytes(compiled) -> int | None:
+    """Device memory one compiled program needs: arguments, outputs and temporaries."""
+    try:
+        m = compiled.memory_analysis()
+        return int(
+            m.argument_size_in_bytes
+            + m.output_size_in_bytes
+            + m.temp_size_in_bytes
+            - m.alias_size_in_bytes
+        )
+    except Exception:  # not every backend reports it
+        return None
+
+
+def peak_bytes() -> int | None:
+    """The device's peak bytes in use so far in this process (None on CPU)."""
+    import jax
+
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def write_json(path: str, obj: dict) -> None:
+    """Write ``obj`` atomically (a reader never sees half a file)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".tmp", "w") as f:
+        json.dump(obj, f, indent=2)
+    os.replace(path + ".tmp", path)

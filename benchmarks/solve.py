@@ -1,0 +1,133 @@
+"""Time-to-solve: wall-clock from the command's start to the success criterion, per seed.
+
+Runs ``nebjax train`` (the env's recipe) as a subprocess with ``--seeds N`` (one vmapped
+program), evaluating every ``eval_every`` env steps and stopping once every seed has reached
+``solve_rate`` inference success (or at ``max_seconds``). A seed's time is the ``wall_time`` of
+its first evaluation at or above the rate, read after that evaluation and counted from the
+process start, so imports, compilation and evaluations are included. Reported: each seed's
+time and env steps, their median (``None`` when fewer than half the seeds solved), and the
+whole command's wall-clock.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def run(
+    out_dir: str,
+    env: str = "reacher2d",
+    seeds: int = 3,
+    eval_every: int = 1_024_000,
+    max_seconds: float = 300.0,
+    extra: tuple[str, ...] = (),
+) -> dict:
+    # The run (its checkpoints are large) goes to a scratch folder; its logs are copied out.
+    run_dir = tempfile.mkdtemp(prefix=f"nebjax-solve-{env}-")
+    keep = os.path.join(out_dir, f"solve-{env}")
+    cmd = [
+        sys.executable,
+        "-m",
+        "train.cli",
+        "train",
+        "--env",
+        env,
+        "--seeds",
+        str(seeds),
+        "--eval_every",
+        str(eval_every),
+        "--checkpoint_every",
+        "0",
+        "--stop_when_solved",
+        "true",
+        "--max_seconds",
+        str(max_seconds),
+        "--out",
+        run_dir,
+        "--quiet",
+        *extra,
+    ]
+    t0 = time.time()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.time() - t0
+    os.makedirs(keep, exist_ok=True)
+    for name in os.listdir(run_dir):
+        if name.endswith((".json", ".jsonl", ".csv", ".png")):
+            shutil.copy(os.path.join(run_dir, name), keep)
+    with open(os.path.join(keep, "output.txt"), "w") as f:
+        f.write(proc.stdout[-20000:] + proc.stderr[-20000:])
+    shutil.rmtree(run_dir, ignore_errors=True)
+    run_dir = keep
+    result = {
+        "command": " ".join(["nebjax", *cmd[3:]]),
+        "seeds": seeds,
+        "max_seconds": max_seconds,
+        "returncode": proc.returncode,
+        "command_wall_seconds": wall,
+    }
+    if proc.returncode != 0:
+        result["error"] = proc.stderr[-2000:]
+        return result
+    rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    config = json.load(open(os.path.join(run_dir, "config.json")))
+    rate = config["train"]["solve_rate"]
+    evals = [r for r in rows if "eval/success_rate" in r]
+    per_seed = []
+    for i in range(seeds):
+        hit = next((r for r in evals if _seed(r["eval/success_rate"], i) >= rate), None)
+        per_seed.append(
+            {"seconds": hit["eval_wall_time"], "env_steps": hit["step"]}
+            if hit
+            else {"seconds": None, "env_steps": None}
+        )
+    solved = sorted(s["seconds"] for s in per_seed if s["seconds"] is not None)
+    result.update(
+        solve_rate=rate,
+        num_envs=config["train"]["num_envs"],
+        eval_every=eval_every,
+        eval_episodes=config["train"]["eval_envs"],
+        per_seed=per_seed,
+        solved_seeds=len(solved),
+        # The median of all seeds, counting an unsolved seed as slower than any solved one.
+        median_seconds=_median_with_unsolved(per_seed, "seconds"),
+        median_env_steps=_median_with_unsolved(per_seed, "env_steps"),
+        last_step=rows[-1]["step"] if rows else 0,
+        last_wall_time=rows[-1]["wall_time"] if rows else None,
+        eval_curve=[
+            {"step": r["step"], "wall_time": r["eval_wall_time"], "success": r["eval/success_rate"]}
+            for r in evals
+        ],
+        env_steps_per_second=_mean_rate(rows),
+        max_tank_level=max(_max(r["max_energy"]) for r in rows) if rows else None,
+    )
+    return result
+
+
+def _seed(value, i):
+    return value[i] if isinstance(value, list) else value
+
+
+def _max(value):
+    return max(value) if isinstance(value, list) else value
+
+
+def _median_with_unsolved(per_seed, key):
+    values = [s[key] for s in per_seed]
+    order = sorted(values, key=lambda x: (x is None, x if x is not None else 0))
+    mid = len(order) // 2
+    if len(order) % 2:
+        return order[mid]
+    a, b = order[mid - 1], order[mid]
+    return None if a is None or b is None else statistics.mean((a, b))
+
+
+def _mean_rate(rows):
+    rates = [r["env_steps_per_second"] for r in rows[1:]]  # the first chunk includes compile
+    return statistics.mean(rates) if rates else None

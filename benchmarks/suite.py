@@ -1,0 +1,232 @@
+"""The whole benchmark suite in one command: env throughput, training, time-to-solve, peers.
+
+``python -m benchmarks.suite --profile gpu --out DIR`` (or ``nebjax bench ...``) writes
+``DIR/<device>.json`` (e.g. ``h100.json``, ``cpu-2core.json``) after every measurement, so a
+run cut short keeps what it measured, then ``DIR/<device>-throughput.png``. Profiles:
+
+- ``gpu``: 1 to 65536 envs; four training settings; time-to-solve of 3 vmapped seeds within
+  the time left of ``--budget_seconds`` (default 530 s); peers that are installed.
+- ``cpu``: 1 to 4096 envs, small training settings, peers; no time-to-solve (a CPU run of the
+  recipe takes hours: the file records the estimate from the measured training rate).
+- ``smoke``: tiny sizes, every section's code path in seconds (the test suite runs it).
+
+Compile times are only meaningful without a warm persistent compilation cache; the file
+records whether one was configured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from benchmarks import peers, solve, throughput, training
+from benchmarks.common import device_info, versions, write_json
+from benchmarks.training import Setting
+
+PROFILES = {
+    "gpu": {
+        "num_envs": [1, 64, 1024, 4096, 16384, 65536],
+        "steps": 100,
+        "repeats": 3,
+        "variants": throughput.VARIANTS,
+        "training": [
+            Setting(1024, 16, 512),
+            Setting(4096, 16, 512),
+            Setting(16384, 4, 1024),
+            Setting(64, 64, 256),
+        ],
+        "training_iterations": 50,
+        "solve": {"seeds": 3, "max_seconds": 330.0},
+        "peers": {"mujoco_c": 20_000, "gymnasium": 20_000, "sb3_ddpg": 2_000},
+    },
+    "cpu": {
+        "num_envs": [1, 64, 1024, 4096],
+        "steps": {1: 200, 64: 100, 1024: 20, 4096: 10},
+        "repeats": 3,
+        "variants": throughput.VARIANTS,
+        "training": [Setting(1024, 16, 512), Setting(256, 4, 256), Setting(64, 64, 256)],
+        "training_iterations": 4,
+        "solve": None,
+        "peers": {"mujoco_c": 20_000, "gymnasium": 20_000, "sb3_ddpg": 2_000},
+    },
+    "smoke": {
+        "num_envs": [2],
+        "steps": 3,
+        "repeats": 1,
+        "variants": ("engine", "neb_augmented"),
+        "training": [Setting(4, 2, 8)],
+        "training_iterations": 2,
+        "buffer": 1_024,
+        "solve": None,
+        "peers": {"mujoco_c": 20, "gymnasium": 20, "sb3_ddpg": 0},
+    },
+}
+# Env steps the recipe needed to reach 90% eval success on an H100 (with eval every 4.1M
+# steps): benchmarks/results/reacher2d-train-h100/metrics.jsonl. Used only for the CPU estimate.
+RECIPE_STEPS_TO_SOLVE = 8_192_000
+
+
+def summarize(result: dict) -> dict:
+    """Overhead ratios against the target, and nebjax / peer ratios, from the measured rows."""
+    out = {}
+    rows = result.get("throughput", [])
+    big = [r for r in rows if r["num_envs"] >= 4096 and "ratio_neb_over_task" in r]
+    if big:
+        worst = min(big, key=lambda r: r["ratio_neb_over_task"])
+        worst_aug = min(big, key=lambda r: r.get("ratio_neb_augmented_over_task", 1.0))
+        out["overhead_target"] = "neb / task >= 0.97 at >= 4096 envs"
+        out["overhead_worst_neb_over_task"] = worst["ratio_neb_over_task"]
+        out["overhead_worst_num_envs"] = worst["num_envs"]
+        out["overhead_worst_neb_augmented_over_task"] = worst_aug.get(
+            "ratio_neb_augmented_over_task"
+        )
+        out["overhead_target_met"] = worst["ratio_neb_over_task"] >= 0.97
+    rates = [
+        r["neb_augmented"]["env_steps_per_second"]
+        for r in rows
+        if "env_steps_per_second" in r.get("neb_augmented", {})
+    ]
+    p = result.get("peers", {})
+    if rates:
+        best = max(rates)
+        out["neb_env_steps_per_second_best"] = best
+        for name in ("mujoco_c", "gymnasium"):
+            if "env_steps_per_second" in p.get(name, {}):
+                out[f"neb_best_over_{name}"] = best / p[name]["env_steps_per_second"]
+    train = [r for r in result.get("training", []) if "env_steps_per_second" in r]
+    sb3 = p.get("sb3_ddpg", {})
+    if train and "env_steps_per_second" in sb3:
+        # Same ratio of gradient steps to env steps as SB3's (1:1), and the fastest setting.
+        same = [r for r in train if r["updates_per_step"] == r["num_envs"]]
+        if same:
+            out["train_1to1_over_sb3_env_steps"] = (
+                same[0]["env_steps_per_second"] / sb3["env_steps_per_second"]
+            )
+        fastest = max(train, key=lambda r: r["env_steps_per_second"])
+        out["train_fastest_over_sb3_env_steps"] = (
+            fastest["env_steps_per_second"] / sb3["env_steps_per_second"]
+        )
+        out["train_max_grad_steps_over_sb3"] = (
+            max(r["grad_steps_per_second"] for r in train) / sb3["grad_steps_per_second"]
+        )
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="nebjax bench", description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True, help="folder for <device>.json and the plot")
+    p.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
+    p.add_argument("--env", default="reacher2d")
+    p.add_argument(
+        "--sections",
+        default="throughput,training,solve,peers",
+        help="comma-separated subset of throughput,training,solve,peers",
+    )
+    p.add_argument(
+        "--budget_seconds",
+        type=float,
+        default=530.0,
+        help="time-to-solve gets what is left of this after the other sections",
+    )
+    args = p.parse_args(argv)
+    sections = args.sections.split(",")
+    known = ("throughput", "training", "solve", "peers")
+    if bad := [s for s in sections if s not in known]:
+        p.error(f"--sections: unknown {bad}; known: {list(known)}")
+    t_start = time.time()
+    # Grow device memory on demand: the time-to-solve subprocess needs its share of the device.
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    import envs
+
+    if args.env not in envs.names():
+        p.error(f"--env: unknown env {args.env!r}; registered: {envs.names()}")
+    import jax
+
+    prof = PROFILES[args.profile]
+    info = device_info()
+    path = os.path.join(args.out, f"{info['slug']}.json")
+    result = {
+        **info,
+        "profile": args.profile,
+        "env": args.env,
+        "versions": versions(),
+        "command": "python -m benchmarks.suite " + " ".join(argv or sys.argv[1:]),
+        "compilation_cache": jax.config.jax_compilation_cache_dir,
+        "xla_python_client_preallocate": os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"],
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_start)),
+    }
+
+    def save(key=None, value=None):
+        if key:
+            result[key] = value
+        result["summary"] = summarize(result)
+        result["elapsed_seconds"] = time.time() - t_start
+        write_json(path, result)
+
+    save()
+    if "throughput" in sections:
+        throughput.run_section(
+            args.env,
+            prof["num_envs"],
+            prof["steps"],
+            tuple(prof["variants"]),
+            prof["repeats"],
+            lambda rows: save("throughput", rows),
+        )
+    if "training" in sections:
+        training.run_section(
+            args.env,
+            prof["training"],
+            prof["training_iterations"],
+            prof["repeats"],
+            prof.get("buffer", 1_000_000),
+            result.get("throughput", []),
+            lambda rows: save("training", rows),
+        )
+    if "peers" in sections:
+        peers.run_section(args.env, prof["peers"], lambda out: save("peers", dict(out)))
+    if "solve" in sections:
+        if prof["solve"] is None:
+            rate = next(
+                (
+                    r["env_steps_per_second"]
+                    for r in result.get("training", [])
+                    if (r["num_envs"], r["updates_per_step"], r["batch_size"]) == (1024, 16, 512)
+                    and "env_steps_per_second" in r
+                ),
+                None,
+            )
+            save(
+                "solve",
+                {
+                    "skipped": f"not run in the {args.profile!r} profile",
+                    "estimated_hours_per_seed": (
+                        RECIPE_STEPS_TO_SOLVE / rate / 3600 if rate else None
+                    ),
+                    "estimate_from": f"{RECIPE_STEPS_TO_SOLVE} env steps at the measured "
+                    "recipe-setting training rate (1024 envs, 16 x 512)",
+                },
+            )
+        else:
+            left = args.budget_seconds - (time.time() - t_start)
+            cap = min(prof["solve"]["max_seconds"], left - 20)
+            if cap < 60:
+                save("solve", {"skipped": f"only {left:.0f} s of --budget_seconds left"})
+            else:
+                print(f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s", flush=True)
+                seeds = prof["solve"]["seeds"]
+                save("solve", solve.run(args.out, args.env, seeds, max_seconds=cap))
+                print(f"time-to-solve: {result['solve'].get('per_seed')}", flush=True)
+    save()
+    if result.get("throughput"):
+        from benchmarks.plot import throughput_plot
+
+        throughput_plot(result, os.path.join(args.out, f"{info['slug']}-throughput.png"))
+    print(f"wrote {path} ({time.time() - t_start:.0f} s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

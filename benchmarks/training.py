@@ -1,0 +1,111 @@
+"""Training throughput of the DDPG loop: env-steps/s and gradient-steps/s.
+
+One measurement compiles the loop's jitted chunk (``iterations`` iterations: step all envs,
+insert, ``updates_per_step`` gradient steps of ``batch_size``) with ``.lower().compile()``,
+runs it once to warm up and times the median of ``repeats`` further chunks. The learner is the
+env's CLI recipe with ``num_envs``, ``updates_per_step`` and ``batch_size`` replaced and no
+warm-up (the gradient steps are computed in every iteration either way). Learning mode, NEB
+env with observation and reward augmentation, as ``nebjax train`` runs it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+
+from benchmarks.common import median_time, peak_bytes, program_bytes
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    num_envs: int
+    updates_per_step: int
+    batch_size: int
+
+    @property
+    def label(self) -> str:
+        return f"{self.num_envs} envs, {self.updates_per_step} x {self.batch_size}"
+
+
+def measure(env: str, s: Setting, iterations: int, repeats: int = 3, buffer: int = 1_000_000):
+    from train.cli import RECIPES
+    from train.ddpg import LearnerConfig
+    from train.loop import TrainConfig, Trainer
+
+    steps = s.num_envs * iterations
+    tc = TrainConfig(
+        env=env,
+        num_envs=s.num_envs,
+        total_steps=steps,
+        log_every=steps,
+        eval_every=0,
+        checkpoint_every=0,
+    )
+    recipe = dict(RECIPES.get(env, {}).get("learner", {}))
+    recipe.update(
+        updates_per_step=s.updates_per_step,
+        batch_size=s.batch_size,
+        warmup_steps=0,
+        buffer_capacity=max(buffer // s.num_envs, 2) * s.num_envs,
+    )
+    trainer = Trainer(tc, LearnerConfig(**recipe))
+    state = trainer.init_runs()
+    fn = jax.jit(trainer.chunk, donate_argnums=0)
+    t0 = time.perf_counter()
+    compiled = fn.lower(state).compile()
+    compile_s = time.perf_counter() - t0
+    holder = {"state": jax.block_until_ready(compiled(state)[0])}  # warm-up
+
+    def one_chunk():
+        holder["state"], stats = compiled(holder["state"])
+        jax.block_until_ready((holder["state"], stats))
+
+    run_s, all_s = median_time(one_chunk, repeats)
+    return {
+        **dataclasses.asdict(s),
+        "iterations": iterations,
+        "compile_seconds": compile_s,
+        "run_seconds": run_s,
+        "run_seconds_all": all_s,
+        "env_steps_per_second": steps / run_s,
+        "grad_steps_per_second": s.updates_per_step * iterations / run_s,
+        "samples_per_second": s.updates_per_step * s.batch_size * iterations / run_s,
+        "buffer_capacity": recipe["buffer_capacity"],
+        "program_bytes": program_bytes(compiled),
+        "peak_bytes_so_far": peak_bytes(),
+    }
+
+
+def run_section(
+    env: str, settings, iterations, repeats: int, buffer: int, env_rows=(), on_row=None
+):
+    """Measure each setting; add the ratio to the env-only throughput at the same num_envs.
+
+    ``iterations`` is an int or a function of the setting (to keep each chunk a few seconds).
+    """
+    env_rate = {
+        r["num_envs"]: r["neb_augmented"]["env_steps_per_second"]
+        for r in env_rows
+        if "env_steps_per_second" in r.get("neb_augmented", {})
+    }
+    rows = []
+    for s in settings:
+        it = iterations(s) if callable(iterations) else iterations
+        try:
+            row = measure(env, s, it, repeats, buffer)
+        except Exception as e:  # out of memory: record it and go on
+            row = {**dataclasses.asdict(s), "error": f"{type(e).__name__}: {str(e)[:300]}"}
+        if s.num_envs in env_rate and "env_steps_per_second" in row:
+            row["ratio_to_env_throughput"] = row["env_steps_per_second"] / env_rate[s.num_envs]
+        print(
+            f"training {s.label}: {row.get('env_steps_per_second', float('nan')):.0f} env-steps/s,"
+            f" {row.get('grad_steps_per_second', float('nan')):.0f} grad-steps/s "
+            f"(compile {row.get('compile_seconds', float('nan')):.1f}s)",
+            flush=True,
+        )
+        rows.append(row)
+        if on_row:
+            on_row(rows)
+    return rows
