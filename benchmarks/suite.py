@@ -30,6 +30,7 @@ PROFILES = {
         "num_envs": [1, 64, 1024, 4096, 16384, 65536],
         "steps": 100,
         "repeats": 3,
+        "compile_workers": 8,
         "variants": throughput.VARIANTS,
         "training": [
             Setting(1024, 16, 512),
@@ -174,6 +175,7 @@ def main(argv=None) -> int:
             tuple(prof["variants"]),
             prof["repeats"],
             lambda rows: save("throughput", rows),
+            prof.get("compile_workers", 1),
         )
     if "training" in sections:
         training.run_section(

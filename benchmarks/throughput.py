@@ -70,25 +70,35 @@ def rollout_fn(reset, step, action_size: int, num_envs: int, steps: int):
     return run
 
 
-def measure(reset, step, action_size: int, num_envs: int, steps: int, repeats: int = 3) -> dict:
-    run = rollout_fn(reset, step, action_size, num_envs, steps)
-    key = jax.random.PRNGKey(0)
+def compile_program(run, key) -> tuple[object, float, float]:
+    """``(compiled, lower_seconds, compile_seconds)`` of ``jax.jit(run)`` at ``key``."""
     t0 = time.perf_counter()
-    compiled = jax.jit(run).lower(key).compile()
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(key))  # warm-up
+    lowered = jax.jit(run).lower(key)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    return compiled, t1 - t0, time.perf_counter() - t1
+
+
+def time_program(compiled, num_envs: int, steps: int, repeats: int) -> dict:
+    jax.block_until_ready(compiled(jax.random.PRNGKey(0)))  # warm-up
     keys = iter(jax.random.split(jax.random.PRNGKey(1), repeats))
     run_s, all_s = median_time(lambda: jax.block_until_ready(compiled(next(keys))), repeats)
     return {
         "num_envs": num_envs,
         "steps": steps,
-        "compile_seconds": compile_s,
         "run_seconds": run_s,
         "run_seconds_all": all_s,
         "env_steps_per_second": num_envs * steps / run_s,
         "program_bytes": program_bytes(compiled),
         "peak_bytes_so_far": peak_bytes(),
     }
+
+
+def measure(reset, step, action_size: int, num_envs: int, steps: int, repeats: int = 3) -> dict:
+    run = rollout_fn(reset, step, action_size, num_envs, steps)
+    compiled, lower_s, compile_s = compile_program(run, jax.random.PRNGKey(0))
+    out = time_program(compiled, num_envs, steps, repeats)
+    return {**out, "compile_seconds": lower_s + compile_s, "lower_seconds": lower_s}
 
 
 def add_ratios(row: dict) -> None:
@@ -105,17 +115,62 @@ def run_section(
     names: tuple[str, ...] = VARIANTS,
     repeats: int = 3,
     on_row=None,
+    compile_workers: int = 1,
 ) -> list[dict]:
-    """Measure every variant at every size; ``on_row(rows)`` after each size (progressive)."""
+    """Measure every variant at every size; ``on_row(rows)`` after each size (progressive).
+
+    With ``compile_workers > 1`` all programs are traced first, then compiled that many at a
+    time in threads (XLA compiles without the GIL), then timed one after the other; each
+    program's ``compile_seconds`` is then its own trace + compile time under that concurrency.
+    """
     table, action_size = variants(env)
+    key = jax.random.PRNGKey(0)
+    jobs = [(n, v) for n in num_envs for v in names]
+
+    def n_steps(n):
+        return steps[n] if isinstance(steps, dict) else steps
+
+    built: dict = {}
+    if compile_workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        lowered = {}
+        for n, v in jobs:
+            t0 = time.perf_counter()
+            run = rollout_fn(*table[v], action_size, n, n_steps(n))
+            lowered[n, v] = (jax.jit(run).lower(key), time.perf_counter() - t0)
+
+        def compile_one(job):
+            t0 = time.perf_counter()
+            try:
+                return job, lowered[job][0].compile(), time.perf_counter() - t0
+            except Exception as e:
+                return job, e, time.perf_counter() - t0
+
+        with ThreadPoolExecutor(compile_workers) as pool:
+            for job, compiled, seconds in pool.map(compile_one, jobs):
+                built[job] = (compiled, lowered[job][1], seconds)
+        print(f"throughput: compiled {len(jobs)} programs, {compile_workers} at a time", flush=True)
+
     rows = []
     for n in num_envs:
         row = {"num_envs": n}
         for v in names:
-            reset, step = table[v]
-            k = steps[n] if isinstance(steps, dict) else steps
             try:
-                row[v] = measure(reset, step, action_size, n, k, repeats)
+                if (n, v) in built:
+                    compiled, lower_s, compile_s = built.pop((n, v))
+                    if isinstance(compiled, Exception):
+                        raise compiled
+                    m = time_program(compiled, n, n_steps(n), repeats)
+                    m.update(
+                        compile_seconds=lower_s + compile_s,
+                        lower_seconds=lower_s,
+                        compile_workers=compile_workers,
+                    )
+                    del compiled
+                else:
+                    m = measure(*table[v], action_size, n, n_steps(n), repeats)
+                row[v] = m
             except Exception as e:  # out of memory at large sizes: record it and go on
                 row[v] = {"error": f"{type(e).__name__}: {str(e)[:300]}"}
             print(
@@ -139,6 +194,7 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--variants", default=",".join(VARIANTS))
+    p.add_argument("--compile_workers", type=int, default=1)
     args = p.parse_args(argv)
     names = tuple(args.variants.split(","))
     unknown = [v for v in names if v not in VARIANTS]
@@ -157,6 +213,7 @@ def main(argv=None) -> None:
         names,
         args.repeats,
         save,
+        args.compile_workers,
     )
 
 

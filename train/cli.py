@@ -1,4 +1,4 @@
-"""The ``nebjax`` command line: ``train``, ``eval``, ``envs``.
+"""The ``nebjax`` command line: ``train``, ``eval``, ``envs``, ``bench``.
 
 Flags parse straight into the config dataclasses: ``--num_envs`` etc. into
 :class:`train.loop.TrainConfig`, ``--learner.X`` into :class:`train.ddpg.LearnerConfig`,
@@ -357,6 +357,12 @@ def cmd_envs(args: argparse.Namespace, rest: list[str]) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
+    from benchmarks import suite
+
+    return suite.main(rest)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="nebjax", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -373,10 +379,16 @@ def main(argv: list[str] | None = None) -> int:
     p_eval.add_argument("--obstacles", type=int, default=0)
     p_eval.add_argument("--seed", type=int, default=123)
     sub.add_parser("envs", help="list the registered envs")
+    sub.add_parser(
+        "bench",
+        add_help=False,
+        help="run the benchmark suite (nebjax bench --help: benchmarks.suite's flags)",
+    )
     args, rest = parser.parse_known_args(argv)
-    if args.command != "train" and rest:
+    if args.command not in ("train", "bench") and rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
-    return {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs}[args.command](args, rest)
+    commands = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "bench": cmd_bench}
+    return commands[args.command](args, rest)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,107 @@
+"""Benchmark harness: a smoke run of every section at tiny sizes, and README's generated table.
+
+No timing assertions: the figures depend on the machine. What must hold is that every section
+produces finite, positive rates, that the result file is written, and that README's speed
+section is exactly what ``benchmarks.report`` generates from the committed result files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import pytest
+
+from benchmarks import report, solve, suite
+from train.loop import TrainConfig
+
+
+def test_smoke_suite_writes_every_section(tmp_path):
+    from train.cli import main
+
+    assert main(["bench", "--profile", "smoke", "--out", str(tmp_path)]) == 0
+    (path,) = tmp_path.glob("*.json")
+    r = json.load(open(path))
+    assert r["profile"] == "smoke" and r["device"] and r["versions"]["jax"]
+    (row,) = r["throughput"]
+    for v in ("engine", "neb_augmented"):
+        m = row[v]
+        assert m["env_steps_per_second"] > 0 and math.isfinite(m["env_steps_per_second"])
+        assert m["compile_seconds"] > 0 and m["run_seconds"] > 0
+    (t,) = r["training"]
+    assert t["grad_steps_per_second"] == pytest.approx(
+        t["env_steps_per_second"] * t["updates_per_step"] / t["num_envs"]
+    )
+    assert r["peers"]["mujoco_c"]["env_steps_per_second"] > 0
+    assert "skipped" in r["solve"]
+    assert r["summary"]["neb_env_steps_per_second_best"] > 0
+    assert path.with_name(path.stem + "-throughput.png").stat().st_size > 1000
+
+
+def test_bad_suite_flags_are_named():
+    with pytest.raises(SystemExit):
+        suite.main(["--out", "/tmp/x", "--sections", "throughput,speed"])
+    with pytest.raises(SystemExit):
+        suite.main(["--out", "/tmp/x", "--env", "nope"])
+
+
+def test_readme_speed_section_is_generated_from_results():
+    assert report.main(["--check"]) == 0
+
+
+def _result(ratio_at_4096: float) -> dict:
+    m = {"env_steps_per_second": 1e6, "compile_seconds": 1.0, "run_seconds_all": [1, 1, 1]}
+    row = {"num_envs": 4096, "engine": m, "task": m, "neb": dict(m), "neb_augmented": dict(m)}
+    row["neb"]["env_steps_per_second"] = 1e6 * ratio_at_4096
+    suite.throughput.add_ratios(row)
+    r = {
+        "device": "Test GPU",
+        "platform": "gpu",
+        "profile": "gpu",
+        "env": "reacher2d",
+        "versions": {"jax": "x", "mujoco-mjx": "y", "brax": "z"},
+        "elapsed_seconds": 1.0,
+        "started": "now",
+        "throughput": [row],
+    }
+    r["summary"] = suite.summarize(r)
+    return r
+
+
+def test_report_says_plainly_when_the_overhead_target_is_missed():
+    missed = "\n".join(report.device_section("x.json", _result(0.9)))
+    met = "\n".join(report.device_section("x.json", _result(0.99)))
+    assert "**missed**" in missed and "0.900" in missed
+    assert "**missed**" not in met and "met" in met
+
+
+def test_report_update_replaces_only_between_markers(tmp_path):
+    folder = tmp_path / "results"
+    folder.mkdir()
+    json.dump(_result(0.98), open(folder / "gpu.json", "w"))
+    text = f"head\n{report.BEGIN}\nstale\n{report.END}\ntail\n"
+    new = report.update(text, str(folder))
+    assert new.startswith("head\n") and new.endswith("\ntail\n") and "stale" not in new
+    assert "Test GPU" in new and report.update(new, str(folder)) == new
+
+
+def test_time_to_solve_median_counts_unsolved_seeds_as_slowest():
+    seeds = [{"seconds": 10.0}, {"seconds": None}, {"seconds": 30.0}]
+    assert solve._median_with_unsolved(seeds, "seconds") == 30.0
+    assert solve._median_with_unsolved(seeds[:2] + [{"seconds": None}], "seconds") is None
+    assert solve._median_with_unsolved([{"seconds": 1.0}, {"seconds": 3.0}], "seconds") == 2.0
+
+
+def test_solve_flags_are_validated():
+    with pytest.raises(ValueError, match="stop_when_solved"):
+        TrainConfig(stop_when_solved=True, eval_every=0)
+    with pytest.raises(ValueError, match="solve_rate"):
+        TrainConfig(solve_rate=0.0)
+
+
+def test_result_files_name_their_device():
+    folder = os.path.join(report.ROOT, "benchmarks", "results")
+    for path, r in report.load_results(folder):
+        assert os.path.basename(path) == f"{r['slug']}.json"
+        assert r["device"] and r["versions"]["jax"]
