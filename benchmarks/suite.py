@@ -17,6 +17,7 @@ records whether one was configured.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -131,6 +132,12 @@ def main(argv=None) -> int:
         default=530.0,
         help="time-to-solve gets what is left of this after the other sections",
     )
+    p.add_argument("--solve_seconds", type=float, default=None, help="cap of the time-to-solve run")
+    p.add_argument(
+        "--update",
+        action="store_true",
+        help="start from DIR/<device>.json and replace only the sections run now",
+    )
     args = p.parse_args(argv)
     sections = args.sections.split(",")
     known = ("throughput", "training", "solve", "peers")
@@ -148,24 +155,37 @@ def main(argv=None) -> int:
     prof = PROFILES[args.profile]
     info = device_info()
     path = os.path.join(args.out, f"{info['slug']}.json")
+    previous = {}
+    if args.update and os.path.exists(path):
+        previous = json.load(open(path))
+        if "command" in previous:  # a file from before per-command records
+            previous["commands"] = [{"command": previous.pop("command"), "sections": "all"}]
+        if previous.get("profile") != args.profile:
+            p.error(
+                f"--update: {path} is profile {previous.get('profile')!r}, not {args.profile!r}"
+            )
+    command = "python -m benchmarks.suite " + " ".join(argv if argv is not None else sys.argv[1:])
     result = {
+        **previous,
         **info,
         "profile": args.profile,
         "env": args.env,
         "versions": versions(),
-        "command": "python -m benchmarks.suite " + " ".join(argv or sys.argv[1:]),
+        "commands": [*previous.get("commands", []), {"command": command, "sections": sections}],
         "compilation_cache": jax.config.jax_compilation_cache_dir,
         "xla_python_client_preallocate": os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"],
-        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_start)),
+        "started": previous.get("started")
+        or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_start)),
     }
 
     def save(key=None, value=None):
         if key:
             result[key] = value
         result["summary"] = summarize(result)
-        result["elapsed_seconds"] = time.time() - t_start
+        result["elapsed_seconds"] = t_prev + time.time() - t_start
         write_json(path, result)
 
+    t_prev = previous.get("elapsed_seconds", 0.0)  # --update: seconds of the earlier commands
     save()
     if "throughput" in sections:
         throughput.run_section(
@@ -213,7 +233,7 @@ def main(argv=None) -> int:
             )
         else:
             left = args.budget_seconds - (time.time() - t_start)
-            cap = min(prof["solve"]["max_seconds"], left - 20)
+            cap = min(args.solve_seconds or prof["solve"]["max_seconds"], left - 20)
             if cap < 60:
                 save("solve", {"skipped": f"only {left:.0f} s of --budget_seconds left"})
             else:
