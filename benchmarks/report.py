@@ -55,7 +55,7 @@ def device_section(path: str, r: dict) -> list[str]:
         f"#### {r['device']} (`{path}`)",
         "",
         f"jax {v['jax']}, mujoco-mjx {v['mujoco-mjx']}, brax {v['brax']}; env `{r['env']}`; "
-        f"suite profile `{r['profile']}`, {r['elapsed_seconds']:.0f} s in all; run {r['started']}.",
+        f"suite profile `{r['profile']}`; started {r['started']}.",
         "",
         "Env throughput (env-steps/s, random actions, median of "
         f"{_repeats(r)} timed runs after compile and warm-up):",
@@ -159,15 +159,29 @@ def solve_lines(sv: dict | None) -> list[str]:
     )
     if med is None:
         body = (
-            f"**not reached** by the median seed within the {sv['max_seconds']:.0f} s cap "
-            f"(per seed: {seeds}; {sv['last_step'] / 1e6:.1f}M env steps per seed run)."
+            f"**not reached** by the median seed within {sv['last_wall_time']:.0f} s "
+            f"(cap {sv['max_seconds']:.0f} s); {sv['solved_seeds']} of {sv['seeds']} seeds "
+            f"solved (per seed: {seeds})."
         )
     else:
-        body = f"median **{med:.0f} s**; per seed: {seeds}."
-    return [
-        head + body,
-        f"The whole command took {sv['command_wall_seconds']:.0f} s; `{sv['command']}`.",
-    ]
+        body = f"median **{med:.0f} s** ({sv['median_env_steps'] / 1e6:.1f}M env steps); "
+        body += f"per seed: {seeds}."
+    lines = [head + body]
+    if sv.get("eval_curve"):
+        last = sv["eval_curve"][-1]
+        success = last["success"] if isinstance(last["success"], list) else [last["success"]]
+        lines.append(
+            f"Last evaluation: {', '.join(f'{x:.1%}' for x in success)} success at "
+            f"{last['step'] / 1e6:.1f}M env steps per seed ({last['wall_time']:.0f} s). The "
+            f"{sv['seeds']} seeds trained at {rate(sv['env_steps_per_second'])} env-steps/s in "
+            f"all; highest tank level logged: {sv['max_tank_level']:.2f}."
+        )
+    if "command_wall_seconds" in sv:
+        lines.append(f"The whole command took {sv['command_wall_seconds']:.0f} s.")
+    if sv.get("note"):
+        lines.append(sv["note"])
+    lines.append(f"Command: `{sv['command']}`.")
+    return [" ".join(lines)]
 
 
 def peer_lines(p: dict, s: dict) -> list[str]:

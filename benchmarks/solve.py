@@ -11,6 +11,7 @@ whole command's wall-clock.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shutil
@@ -19,6 +20,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from benchmarks.common import write_json
 
 
 def run(
@@ -76,8 +79,17 @@ def run(
         result["error"] = proc.stderr[-2000:]
         return result
     rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
-    config = json.load(open(os.path.join(run_dir, "config.json")))
-    rate = config["train"]["solve_rate"]
+    config = json.load(open(os.path.join(run_dir, "config.json")))["train"]
+    result.update(
+        summarize(
+            rows, seeds, config["solve_rate"], config["num_envs"], eval_every, config["eval_envs"]
+        )
+    )
+    return result
+
+
+def summarize(rows, seeds, rate, num_envs, eval_every, eval_episodes) -> dict:
+    """Per-seed time and env steps to ``rate`` success, from a run's ``metrics.jsonl`` rows."""
     evals = [r for r in rows if "eval/success_rate" in r]
     per_seed = []
     for i in range(seeds):
@@ -87,27 +99,25 @@ def run(
             if hit
             else {"seconds": None, "env_steps": None}
         )
-    solved = sorted(s["seconds"] for s in per_seed if s["seconds"] is not None)
-    result.update(
-        solve_rate=rate,
-        num_envs=config["train"]["num_envs"],
-        eval_every=eval_every,
-        eval_episodes=config["train"]["eval_envs"],
-        per_seed=per_seed,
-        solved_seeds=len(solved),
+    return {
+        "solve_rate": rate,
+        "num_envs": num_envs,
+        "eval_every": eval_every,
+        "eval_episodes": eval_episodes,
+        "per_seed": per_seed,
+        "solved_seeds": sum(s["seconds"] is not None for s in per_seed),
         # The median of all seeds, counting an unsolved seed as slower than any solved one.
-        median_seconds=_median_with_unsolved(per_seed, "seconds"),
-        median_env_steps=_median_with_unsolved(per_seed, "env_steps"),
-        last_step=rows[-1]["step"] if rows else 0,
-        last_wall_time=rows[-1]["wall_time"] if rows else None,
-        eval_curve=[
+        "median_seconds": _median_with_unsolved(per_seed, "seconds"),
+        "median_env_steps": _median_with_unsolved(per_seed, "env_steps"),
+        "last_step": rows[-1]["step"] if rows else 0,
+        "last_wall_time": rows[-1]["wall_time"] if rows else None,
+        "eval_curve": [
             {"step": r["step"], "wall_time": r["eval_wall_time"], "success": r["eval/success_rate"]}
             for r in evals
         ],
-        env_steps_per_second=_mean_rate(rows),
-        max_tank_level=max(_max(r["max_energy"]) for r in rows) if rows else None,
-    )
-    return result
+        "env_steps_per_second": _mean_rate(rows),
+        "max_tank_level": max(_max(r["max_energy"]) for r in rows) if rows else None,
+    }
 
 
 def _seed(value, i):
@@ -131,3 +141,41 @@ def _median_with_unsolved(per_seed, key):
 def _mean_rate(rows):
     rates = [r["env_steps_per_second"] for r in rows[1:]]  # the first chunk includes compile
     return statistics.mean(rates) if rates else None
+
+
+def main(argv=None) -> int:
+    """Fill a result file's ``solve`` section from a run's metrics (e.g. a run cut short)."""
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--metrics", required=True, help="the run's metrics.jsonl")
+    p.add_argument("--into", required=True, help="result JSON whose 'solve' section to set")
+    p.add_argument("--command", required=True, help="the nebjax train command that was run")
+    p.add_argument("--seeds", type=int, required=True)
+    p.add_argument("--num_envs", type=int, required=True)
+    p.add_argument("--eval_every", type=int, required=True)
+    p.add_argument("--eval_episodes", type=int, required=True)
+    p.add_argument("--solve_rate", type=float, default=0.9)
+    p.add_argument("--max_seconds", type=float, required=True)
+    p.add_argument("--note", default="", help="what happened to the run, in a sentence")
+    args = p.parse_args(argv)
+    rows = [json.loads(x) for x in open(args.metrics)]
+    section = {
+        "command": args.command,
+        "seeds": args.seeds,
+        "max_seconds": args.max_seconds,
+        "metrics": args.metrics,
+        "note": args.note,
+        **summarize(
+            rows, args.seeds, args.solve_rate, args.num_envs, args.eval_every, args.eval_episodes
+        ),
+    }
+    result = json.load(open(args.into))
+    result["solve"] = section
+    from benchmarks.suite import summarize as suite_summary
+
+    result["summary"] = suite_summary(result)
+    write_json(args.into, result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

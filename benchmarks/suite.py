@@ -4,11 +4,12 @@
 ``DIR/<device>.json`` (e.g. ``h100.json``, ``cpu-2core.json``) after every measurement, so a
 run cut short keeps what it measured, then ``DIR/<device>-throughput.png``. Profiles:
 
-- ``gpu``: 1 to 65536 envs; four training settings; time-to-solve of 3 vmapped seeds within
-  the time left of ``--budget_seconds`` (default 530 s); peers that are installed.
-- ``cpu``: 1 to 4096 envs, small training settings, peers; no time-to-solve (a CPU run of the
-  recipe takes hours: the file records the estimate from the measured training rate).
-- ``smoke``: tiny sizes, every section's code path in seconds (the test suite runs it).
+- ``gpu``: 1 to 65536 envs (programs compiled 8 at a time), four training settings, peers
+  that are installed, and time-to-solve of 3 vmapped seeds within what is left of
+  ``--budget_seconds`` (``benchmarks/gpu_suite.sh`` runs it as a second command instead).
+- ``cpu``: 1 to 4096 envs, three training settings, peers; time-to-solve is not run, the file
+  records an estimate from the measured training rate instead.
+- ``smoke``: tiny sizes, every section's code path in about a minute (the tests run it).
 
 Compile times are only meaningful without a warm persistent compilation cache; the file
 records whether one was configured.
@@ -65,8 +66,9 @@ PROFILES = {
         "peers": {"mujoco_c": 20, "gymnasium": 20, "sb3_ddpg": 0},
     },
 }
-# Env steps the recipe needed to reach 90% eval success on an H100 (with eval every 4.1M
-# steps): benchmarks/results/reacher2d-train-h100/metrics.jsonl. Used only for the CPU estimate.
+# Env steps after which the recipe's single-seed H100 run first evaluated above 90% success
+# (benchmarks/results/reacher2d-train-h100/metrics.jsonl, eval every 4.1M steps); seeds vary
+# (benchmarks/results/h100.json: 6.1M to over 9.6M). Used only for the CPU estimate.
 RECIPE_STEPS_TO_SOLVE = 8_192_000
 
 
