@@ -299,3 +299,24 @@ print("ok")
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
     )
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-3000:]
+
+
+def test_cli_stops_once_every_seed_is_solved(tmp_path, monkeypatch):
+    """Time-to-solve: per-seed times are read after the evaluation, and the run stops early."""
+
+    def evaluate(self, actor_params, key):  # every seed "solves" at the first evaluation
+        return {"eval/success_rate": jnp.ones(()), "eval/max_energy": jnp.zeros(())}
+
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
+    out = tmp_path / "run"
+    argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
+    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
+    argv += ["--stop_when_solved", "true", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
+    assert [r["step"] for r in rows] == [8, 16]  # stopped at the first evaluation, not at 48
+    last = rows[-1]
+    assert last["eval_wall_time"] >= last["wall_time"] > 0
+    assert last["solved_wall_time"] == [last["eval_wall_time"]] * 2
