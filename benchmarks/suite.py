@@ -4,7 +4,7 @@
 ``DIR/<device>.json`` (e.g. ``h100.json``, ``cpu-2core.json``) after every measurement, so a
 run cut short keeps what it measured, then ``DIR/<device>-throughput.png``. Profiles:
 
-- ``gpu``: 1 to 65536 envs (programs compiled 8 at a time), four training settings, peers
+- ``gpu``: 1 to 65536 envs and four training settings (programs compiled 8 at a time), peers
   that are installed, and time-to-solve of 3 vmapped seeds within what is left of
   ``--budget_seconds`` (``benchmarks/gpu_suite.sh`` runs it as a second command instead).
 - ``cpu``: 1 to 4096 envs, three training settings, peers; time-to-solve is not run, the file
@@ -30,7 +30,8 @@ from benchmarks.training import Setting
 PROFILES = {
     "gpu": {
         "num_envs": [1, 64, 1024, 4096, 16384, 65536],
-        "steps": 100,
+        # Fewer steps where one run already takes seconds (latency-bound small sizes, 65536).
+        "steps": {1: 25, 64: 50, 1024: 100, 4096: 100, 16384: 100, 65536: 50},
         "repeats": 3,
         "compile_workers": 8,
         "variants": throughput.VARIANTS,
@@ -58,6 +59,7 @@ PROFILES = {
         "num_envs": [2],
         "steps": 3,
         "repeats": 1,
+        "compile_workers": 2,
         "variants": ("engine", "neb_augmented"),
         "training": [Setting(4, 2, 8)],
         "training_iterations": 2,
@@ -208,6 +210,7 @@ def main(argv=None) -> int:
             prof.get("buffer", 1_000_000),
             result.get("throughput", []),
             lambda rows: save("training", rows),
+            prof.get("compile_workers", 1),
         )
     if "peers" in sections:
         peers.run_section(args.env, prof["peers"], lambda out: save("peers", dict(out)))

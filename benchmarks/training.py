@@ -29,7 +29,8 @@ class Setting:
         return f"{self.num_envs} envs, {self.updates_per_step} x {self.batch_size}"
 
 
-def measure(env: str, s: Setting, iterations: int, repeats: int = 3, buffer: int = 1_000_000):
+def prepare(env: str, s: Setting, iterations: int, buffer: int = 1_000_000) -> dict:
+    """Build one setting's run state and trace its jitted chunk (``lowered``)."""
     from train.cli import RECIPES
     from train.ddpg import LearnerConfig
     from train.loop import TrainConfig, Trainer
@@ -52,49 +53,109 @@ def measure(env: str, s: Setting, iterations: int, repeats: int = 3, buffer: int
     )
     trainer = Trainer(tc, LearnerConfig(**recipe))
     state = trainer.init_runs()
-    fn = jax.jit(trainer.chunk, donate_argnums=0)
     t0 = time.perf_counter()
-    compiled = fn.lower(state).compile()
-    compile_s = time.perf_counter() - t0
-    holder = {"state": jax.block_until_ready(compiled(state)[0])}  # warm-up
+    lowered = jax.jit(trainer.chunk, donate_argnums=0).lower(state)
+    return {
+        "setting": s,
+        "iterations": iterations,
+        "state": state,
+        "lowered": lowered,
+        "lower_seconds": time.perf_counter() - t0,
+        "buffer_capacity": recipe["buffer_capacity"],
+    }
+
+
+def time_chunks(job: dict, compiled, compile_s: float, repeats: int) -> dict:
+    """Warm up once, then the median of ``repeats`` chunks of the compiled loop."""
+    s, iterations = job["setting"], job["iterations"]
+    holder = {"state": jax.block_until_ready(compiled(job.pop("state"))[0])}  # warm-up
 
     def one_chunk():
         holder["state"], stats = compiled(holder["state"])
         jax.block_until_ready((holder["state"], stats))
 
     run_s, all_s = median_time(one_chunk, repeats)
+    steps = s.num_envs * iterations
     return {
         **dataclasses.asdict(s),
         "iterations": iterations,
-        "compile_seconds": compile_s,
+        "compile_seconds": job["lower_seconds"] + compile_s,
+        "lower_seconds": job["lower_seconds"],
         "run_seconds": run_s,
         "run_seconds_all": all_s,
         "env_steps_per_second": steps / run_s,
         "grad_steps_per_second": s.updates_per_step * iterations / run_s,
         "samples_per_second": s.updates_per_step * s.batch_size * iterations / run_s,
-        "buffer_capacity": recipe["buffer_capacity"],
+        "buffer_capacity": job["buffer_capacity"],
         "program_bytes": program_bytes(compiled),
         "peak_bytes_so_far": peak_bytes(),
     }
 
 
+def measure(env: str, s: Setting, iterations: int, repeats: int = 3, buffer: int = 1_000_000):
+    job = prepare(env, s, iterations, buffer)
+    t0 = time.perf_counter()
+    compiled = job["lowered"].compile()
+    return time_chunks(job, compiled, time.perf_counter() - t0, repeats)
+
+
 def run_section(
-    env: str, settings, iterations, repeats: int, buffer: int, env_rows=(), on_row=None
+    env: str,
+    settings,
+    iterations,
+    repeats: int,
+    buffer: int,
+    env_rows=(),
+    on_row=None,
+    compile_workers: int = 1,
 ):
     """Measure each setting; add the ratio to the env-only throughput at the same num_envs.
 
     ``iterations`` is an int or a function of the setting (to keep each chunk a few seconds).
+    With ``compile_workers > 1`` every setting is traced first and the programs are compiled
+    that many at a time in threads, then timed one after the other.
     """
     env_rate = {
         r["num_envs"]: r["neb_augmented"]["env_steps_per_second"]
         for r in env_rows
         if "env_steps_per_second" in r.get("neb_augmented", {})
     }
+    compiled = {}
+    if compile_workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        jobs = {}
+        for i, s in enumerate(settings):
+            try:
+                jobs[i] = prepare(
+                    env, s, iterations(s) if callable(iterations) else iterations, buffer
+                )
+            except Exception as e:
+                compiled[i] = (None, e, 0.0)
+
+        def compile_one(i):
+            t0 = time.perf_counter()
+            try:
+                return i, jobs[i]["lowered"].compile(), time.perf_counter() - t0
+            except Exception as e:
+                return i, e, time.perf_counter() - t0
+
+        with ThreadPoolExecutor(compile_workers) as pool:
+            for i, program, seconds in pool.map(compile_one, list(jobs)):
+                compiled[i] = (jobs[i], program, seconds)
     rows = []
-    for s in settings:
+    for i, s in enumerate(settings):
         it = iterations(s) if callable(iterations) else iterations
         try:
-            row = measure(env, s, it, repeats, buffer)
+            if i in compiled:
+                job, program, seconds = compiled.pop(i)
+                if isinstance(program, Exception):
+                    raise program
+                row = time_chunks(job, program, seconds, repeats)
+                row["compile_workers"] = compile_workers
+                del job, program
+            else:
+                row = measure(env, s, it, repeats, buffer)
         except Exception as e:  # out of memory: record it and go on
             row = {**dataclasses.asdict(s), "error": f"{type(e).__name__}: {str(e)[:300]}"}
         if s.num_envs in env_rate and "env_steps_per_second" in row:
