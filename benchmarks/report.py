@@ -79,7 +79,7 @@ def device_section(path: str, r: dict) -> list[str]:
             ratio(row.get("ratio_neb_augmented_over_task")),
             ratio(row.get("ratio_neb_over_engine")),
             f"{aug['compile_seconds']:.1f}" if "compile_seconds" in aug else "-",
-            f"{mib / 2**20:.1f}" if mib else "-",
+            _mib(mib),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     s = r.get("summary", {})
@@ -99,27 +99,44 @@ def device_section(path: str, r: dict) -> list[str]:
             "Training throughput (the whole DDPG loop: step, insert, gradient steps):",
             "",
             "| envs | updates x batch per iteration | env-steps/s | grad-steps/s "
-            "| / env-only throughput | compile s |",
-            "|---:|---:|---:|---:|---:|---:|",
+            "| / env-only throughput | compile s | program MiB |",
+            "|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for t in train:
             if "error" in t:
                 lines.append(
                     f"| {t['num_envs']} | {t['updates_per_step']} x {t['batch_size']} | "
-                    "OOM/error | | | |"
+                    "OOM/error | | | | |"
                 )
                 continue
             lines.append(
                 f"| {t['num_envs']} | {t['updates_per_step']} x {t['batch_size']} | "
                 f"{rate(t['env_steps_per_second'])} | {rate(t['grad_steps_per_second'])} | "
-                f"{ratio(t.get('ratio_to_env_throughput'))} | {t['compile_seconds']:.1f} |"
+                f"{ratio(t.get('ratio_to_env_throughput'))} | {t['compile_seconds']:.1f} | "
+                f"{_mib(t.get('program_bytes'))} |"
             )
+    peaks = [
+        m["peak_bytes_so_far"]
+        for m in [*(v for row in r.get("throughput", []) for v in row.values()), *train]
+        if isinstance(m, dict) and m.get("peak_bytes_so_far")
+    ]
+    if peaks:
+        lines += [
+            "",
+            f"Peak device memory in use over these sections: {_mib(max(peaks))} MiB "
+            "(allocator statistics; program MiB: arguments + outputs + temporaries of one "
+            "compiled program).",
+        ]
     lines += ["", *solve_lines(r.get("solve"))]
     lines += peer_lines(r.get("peers", {}), s)
     png = path.replace(".json", "-throughput.png")
     if os.path.exists(os.path.join(ROOT, png)):
         lines += ["", f"![env-steps/s vs envs on {r['device']}]({png})"]
     return lines + [""]
+
+
+def _mib(x: int | None) -> str:
+    return f"{x / 2**20:.1f}" if x else "-"
 
 
 def _repeats(r: dict) -> int:

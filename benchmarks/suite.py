@@ -158,6 +158,8 @@ def main(argv=None) -> int:
 
     prof = PROFILES[args.profile]
     info = device_info()
+    if args.profile == "gpu" and info["platform"] == "cpu":
+        p.error("--profile gpu: no accelerator is visible to JAX here; use --profile cpu")
     path = os.path.join(args.out, f"{info['slug']}.json")
     previous = {}
     if args.update and os.path.exists(path):

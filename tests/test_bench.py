@@ -46,6 +46,16 @@ def test_bad_suite_flags_are_named():
         suite.main(["--out", "/tmp/x", "--env", "nope"])
 
 
+def test_gpu_profile_refuses_a_cpu_only_machine(tmp_path):
+    import jax
+
+    if jax.devices()[0].platform != "cpu":
+        pytest.skip("an accelerator is visible")
+    with pytest.raises(SystemExit):
+        suite.main(["--out", str(tmp_path), "--profile", "gpu"])
+    assert not list(tmp_path.iterdir())
+
+
 def test_readme_speed_section_is_generated_from_results():
     assert report.main(["--check"]) == 0
 
