@@ -301,7 +301,7 @@ print("ok")
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-3000:]
 
 
-def test_cli_stops_once_every_seed_is_solved(tmp_path, monkeypatch):
+def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, monkeypatch):
     """Time-to-solve: per-seed times are read after the evaluation, and the run stops early."""
 
     def evaluate(self, actor_params, key):  # every seed "solves" at the first evaluation
@@ -320,3 +320,13 @@ def test_cli_stops_once_every_seed_is_solved(tmp_path, monkeypatch):
     last = rows[-1]
     assert last["eval_wall_time"] >= last["wall_time"] > 0
     assert last["solved_wall_time"] == [last["eval_wall_time"]] * 2
+    # The stopped run left a checkpoint; a multi-seed run evaluates seed by seed.
+    monkeypatch.undo()
+    assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1"]) == 0
+    ev = json.load(open(out / "eval.json"))
+    assert ev["seeds"] == 2 and len(ev["eval/success_rate"]) == 2
+    assert ev["eval/max_energy/mean"] == pytest.approx(np.mean(ev["eval/max_energy"]))
+    assert max(ev["eval/max_energy"]) <= 10.0  # Emax of the reacher's tank
+    assert (out / "eval_rollout.png").exists()
+    with pytest.raises(SystemExit, match="plot_seed"):
+        main(["eval", str(out), "--plot_seed", "2"])

@@ -315,7 +315,10 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     env = dict(saved["env"])
     if args.obstacles:
         env["num_obstacles"] = args.obstacles
-    train = {**saved["train"], "eval_envs": args.episodes, "seeds": 1}
+    train = {**saved["train"], "eval_envs": args.episodes}
+    seeds = train["seeds"]
+    if not 0 <= args.plot_seed < seeds:
+        raise SystemExit(f"nebjax: error: --plot_seed {args.plot_seed}: the run has {seeds} seeds")
     learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
     tc, lc = build_configs(train, learner, saved["tank"], env)
 
@@ -325,21 +328,26 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     from train.loop import Trainer
 
     trainer = Trainer(tc, lc, tank=saved["tank"] or None, env_overrides=env)
-    like = trainer.init_runs() if saved["train"]["seeds"] == 1 else None
-    if like is None:
-        raise SystemExit(
-            "nebjax: error: eval of a multi-seed run is not supported; train with --seeds 1"
-        )
-    step, state = checkpoint.restore(args.run_dir, like)
-    ev = jax.device_get(trainer.evaluate_fn()(state.agent.actor, jax.random.PRNGKey(args.seed)))
-    out = {k: float(v) for k, v in ev.items()}
-    out.update(step=step, episodes=args.episodes, obstacles=args.obstacles)
+    if checkpoint.latest_step(args.run_dir) is None:
+        raise SystemExit(f"nebjax: error: {args.run_dir}: no checkpoint to evaluate")
+    step, state = checkpoint.restore(args.run_dir, trainer.init_runs())
+    key = jax.random.PRNGKey(args.seed)
+    keys = key if seeds == 1 else jax.random.split(key, seeds)
+    ev = jax.device_get(trainer.evaluate_fn()(state.agent.actor, keys))
+    out = {k: float(v) if seeds == 1 else [float(x) for x in v] for k, v in ev.items()}
+    if seeds > 1:  # one value per seed, and their mean
+        out.update({f"{k}/mean": float(np.mean(v)) for k, v in ev.items()})
+    out.update(step=step, episodes=args.episodes, obstacles=args.obstacles, seeds=seeds)
     name = f"eval{'_obstacles' if args.obstacles else ''}.json"
-    with open(os.path.join(args.run_dir, name), "w") as f:
+    with open(os.path.join(args.run_dir, name + ".tmp"), "w") as f:
         json.dump(out, f, indent=2)
+    os.replace(os.path.join(args.run_dir, name + ".tmp"), os.path.join(args.run_dir, name))
+    actor = state.agent.actor
+    if seeds > 1:
+        actor = jax.tree.map(lambda x: x[args.plot_seed], actor)
     plots.rollout_plot(
         trainer,
-        state.agent.actor,
+        actor,
         os.path.join(args.run_dir, name.replace(".json", "_rollout.png")),
         seed=args.seed,
     )
@@ -378,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
     p_eval.add_argument("--episodes", type=int, default=1000)
     p_eval.add_argument("--obstacles", type=int, default=0)
     p_eval.add_argument("--seed", type=int, default=123)
+    p_eval.add_argument(
+        "--plot_seed", type=int, default=0, help="which run of a --seeds N run to plot"
+    )
     sub.add_parser("envs", help="list the registered envs")
     sub.add_parser(
         "bench",
