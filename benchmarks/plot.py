@@ -30,10 +30,14 @@ def throughput_plot(result: dict, path: str) -> None:
         if pts:
             x, y = zip(*pts, strict=True)
             ax.plot(x, y, marker="o", label=label)
-    for name, style in (("mujoco_c", ":"), ("gymnasium", "--")):
+    peers = (
+        ("mujoco_c", ":", "MuJoCo C, same model, 1 thread"),
+        ("gymnasium", "--", "gymnasium Reacher-v5, 1 env"),
+    )
+    for name, style, label in peers:
         peer = result.get("peers", {}).get(name, {})
         if "env_steps_per_second" in peer:
-            ax.axhline(peer["env_steps_per_second"], ls=style, c="gray", label=peer["what"][:48])
+            ax.axhline(peer["env_steps_per_second"], ls=style, c="gray", label=label)
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("parallel envs")
