@@ -10,6 +10,7 @@ LABELS = {
     "task": "task env, no tank",
     "neb": "NEB env",
     "neb_augmented": "NEB env, tank in obs + reward",
+    "neb_training": "NEB env + time limit + auto-reset",
 }
 
 

@@ -60,11 +60,18 @@ def device_section(path: str, r: dict) -> list[str]:
         "Env throughput (env-steps/s, random actions, median of "
         f"{_repeats(r)} timed runs after compile and warm-up):",
         "",
-        "| envs | bare mjx.step | task, no tank | NEB | NEB + obs/reward | NEB / task "
-        "| NEB+aug / task | NEB / engine | compile s (NEB+aug) | program MiB (NEB+aug) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for row in r.get("throughput", []):
+    rows = r.get("throughput", [])
+    # The training env (time limit + auto-reset) is a later variant: shown where measured.
+    reset = any("neb_training" in row for row in rows)
+    names = ["engine", "task", "neb", "neb_augmented"] + (["neb_training"] if reset else [])
+    header = "| envs | bare mjx.step | task, no tank | NEB | NEB + obs/reward |"
+    header += " + time limit, auto-reset |" if reset else ""
+    header += " NEB / task | NEB+aug / task | NEB / engine |"
+    header += " auto-reset / NEB+aug |" if reset else ""
+    header += " compile s (NEB+aug) | program MiB (NEB+aug) |"
+    lines += [header, "|" + "---:|" * (header.count("|") - 1)]
+    for row in rows:
         aug = row.get("neb_augmented", {})
         mib = aug.get("program_bytes")
         cells = [
@@ -73,11 +80,12 @@ def device_section(path: str, r: dict) -> list[str]:
                 rate(_get(row, k, "env_steps_per_second"))
                 if "error" not in row.get(k, {})
                 else "OOM/error"
-                for k in ("engine", "task", "neb", "neb_augmented")
+                for k in names
             ),
             ratio(row.get("ratio_neb_over_task")),
             ratio(row.get("ratio_neb_augmented_over_task")),
             ratio(row.get("ratio_neb_over_engine")),
+            *([ratio(row.get("ratio_neb_training_over_neb_augmented"))] if reset else []),
             f"{aug['compile_seconds']:.1f}" if "compile_seconds" in aug else "-",
             _mib(mib),
         ]

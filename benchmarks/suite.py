@@ -60,7 +60,7 @@ PROFILES = {
         "steps": 3,
         "repeats": 1,
         "compile_workers": 2,
-        "variants": ("engine", "neb_augmented"),
+        "variants": ("engine", "neb_augmented", "neb_training"),
         "training": [Setting(4, 2, 8)],
         "training_iterations": 2,
         "buffer": 1_024,

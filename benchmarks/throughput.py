@@ -7,9 +7,11 @@ float leaf of the final state, so XLA cannot drop any part of the step as dead c
 
 Variants: ``engine`` (``n_substeps`` calls of ``mjx.step`` on the task's model, nothing else),
 ``task`` (the task env, no tank), ``neb`` (NEB wrapper in learning mode, plain observation and
-reward), ``neb_augmented`` (NEB wrapper with the tank in observation and reward: what training
-uses). Run alone: ``python -m benchmarks.throughput --out FILE.json``; ``benchmarks.suite``
-runs it as one section.
+reward), ``neb_augmented`` (NEB wrapper with the tank in observation and reward), and
+``neb_training`` (that env behind the time limit and nebjax's fresh-key auto-reset, which
+computes a reset for every env on every step: exactly what the training loop steps).
+Run alone: ``python -m benchmarks.throughput --out FILE.json``; ``benchmarks.suite`` runs it
+as one section.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+from brax.envs.wrappers.training import EpisodeWrapper
 from mujoco import mjx
 
 import envs
@@ -30,9 +33,16 @@ from benchmarks.common import (
     versions,
     write_json,
 )
+from nebjax.wrapper import AutoResetWrapper
 
-VARIANTS = ("engine", "task", "neb", "neb_augmented")
-RATIOS = (("neb", "task"), ("neb_augmented", "task"), ("neb", "engine"), ("task", "engine"))
+VARIANTS = ("engine", "task", "neb", "neb_augmented", "neb_training")
+RATIOS = (
+    ("neb", "task"),
+    ("neb_augmented", "task"),
+    ("neb", "engine"),
+    ("task", "engine"),
+    ("neb_training", "neb_augmented"),
+)
 
 
 def variants(name: str) -> tuple[dict, int]:
@@ -45,11 +55,14 @@ def variants(name: str) -> tuple[dict, int]:
         data = data.replace(ctrl=action)
         return jax.lax.fori_loop(0, bare.n_substeps, lambda _, d: mjx.step(bare.mjx_model, d), data)
 
+    # What the training loop steps: time limit and a fresh-key reset of every finished env.
+    training = AutoResetWrapper(EpisodeWrapper(neb, envs.spec(name).episode_length, 1))
     return {
         "engine": (lambda k: bare.reset(k).pipeline_state, engine_step),
         "task": (bare.reset, bare.step),
         "neb": (neb_plain.reset, neb_plain.step),
         "neb_augmented": (neb.reset, neb.step),
+        "neb_training": (training.reset, training.step),
     }, bare.action_size
 
 

@@ -25,10 +25,11 @@ def test_smoke_suite_writes_every_section(tmp_path):
     r = json.load(open(path))
     assert r["profile"] == "smoke" and r["device"] and r["versions"]["jax"]
     (row,) = r["throughput"]
-    for v in ("engine", "neb_augmented"):
+    for v in ("engine", "neb_augmented", "neb_training"):
         m = row[v]
         assert m["env_steps_per_second"] > 0 and math.isfinite(m["env_steps_per_second"])
         assert m["compile_seconds"] > 0 and m["run_seconds"] > 0
+    assert row["ratio_neb_training_over_neb_augmented"] > 0
     (t,) = r["training"]
     assert t["grad_steps_per_second"] == pytest.approx(
         t["env_steps_per_second"] * t["updates_per_step"] / t["num_envs"]
