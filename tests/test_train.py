@@ -330,3 +330,16 @@ def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, 
     assert (out / "eval_rollout.png").exists()
     with pytest.raises(SystemExit, match="plot_seed"):
         main(["eval", str(out), "--plot_seed", "2"])
+
+
+def test_a_later_run_in_the_same_process_counts_from_its_own_start():
+    import time
+
+    from train import PROCESS_START, cli
+
+    cli._run_start()
+    before = time.time()
+    assert cli._run_start() >= before > PROCESS_START
+    # In a fresh process the first run counts from the import of `train`.
+    code = "from train import PROCESS_START, cli; assert cli._run_start() == PROCESS_START"
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ})

@@ -174,6 +174,18 @@ def _write_metrics(run_dir: str, rows: list[dict]) -> None:
     os.replace(tmp, os.path.join(run_dir, "metrics.csv"))
 
 
+_started_runs = []
+
+
+def _run_start() -> float:
+    """When this run's wall-clock starts: the first run of a process counts from the import of
+    ``train`` (startup and imports included), a later run in the same process (a notebook,
+    the tests) from its own start."""
+    start = time.time() if _started_runs else PROCESS_START
+    _started_runs.append(start)
+    return start
+
+
 def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     run_dir = args.resume or args.out
     saved = None
@@ -220,7 +232,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     from train import checkpoint, plots
     from train.loop import Trainer, host_stats, make_mesh, maybe_initialize_distributed
 
-    t_start = PROCESS_START
+    t_start = _run_start()
     maybe_initialize_distributed()
     try:
         mesh = make_mesh(args.devices)
