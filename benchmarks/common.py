@@ -77,6 +77,26 @@ def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[flo
     return statistics.median(times), times
 
 
+def compile_concurrently(lowered: dict, workers: int) -> dict:
+    """``{key: lowered}`` -> ``{key: (compiled or the exception, compile seconds)}``.
+
+    ``workers`` programs are compiled at a time in threads (XLA compiles without the GIL);
+    tracing (``lower``) must have happened before, it holds the GIL.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    def compile_one(key):
+        t0 = time.perf_counter()
+        try:
+            program = lowered[key].compile()
+        except Exception as e:  # e.g. out of memory: the caller records it per program
+            program = e
+        return key, program, time.perf_counter() - t0
+
+    with ThreadPoolExecutor(workers) as pool:
+        return {key: (program, s) for key, program, s in pool.map(compile_one, list(lowered))}
+
+
 def program_bytes(compiled) -> int | None:
     """Device memory one compiled program needs: arguments, outputs and temporaries."""
     try:

@@ -26,6 +26,7 @@ from mujoco import mjx
 
 import envs
 from benchmarks.common import (
+    compile_concurrently,
     device_info,
     median_time,
     peak_bytes,
@@ -145,24 +146,15 @@ def run_section(
 
     built: dict = {}
     if compile_workers > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        lowered = {}
+        lowered, lower_s = {}, {}
         for n, v in jobs:
             t0 = time.perf_counter()
             run = rollout_fn(*table[v], action_size, n, n_steps(n))
-            lowered[n, v] = (jax.jit(run).lower(key), time.perf_counter() - t0)
-
-        def compile_one(job):
-            t0 = time.perf_counter()
-            try:
-                return job, lowered[job][0].compile(), time.perf_counter() - t0
-            except Exception as e:
-                return job, e, time.perf_counter() - t0
-
-        with ThreadPoolExecutor(compile_workers) as pool:
-            for job, compiled, seconds in pool.map(compile_one, jobs):
-                built[job] = (compiled, lowered[job][1], seconds)
+            lowered[n, v] = jax.jit(run).lower(key)
+            lower_s[n, v] = time.perf_counter() - t0
+        for job, (compiled, seconds) in compile_concurrently(lowered, compile_workers).items():
+            built[job] = (compiled, lower_s[job], seconds)
+        del lowered
         print(f"throughput: compiled {len(jobs)} programs, {compile_workers} at a time", flush=True)
 
     rows = []

@@ -15,7 +15,7 @@ import time
 
 import jax
 
-from benchmarks.common import median_time, peak_bytes, program_bytes
+from benchmarks.common import compile_concurrently, median_time, peak_bytes, program_bytes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,27 +122,16 @@ def run_section(
     }
     compiled = {}
     if compile_workers > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
         jobs = {}
         for i, s in enumerate(settings):
+            it = iterations(s) if callable(iterations) else iterations
             try:
-                jobs[i] = prepare(
-                    env, s, iterations(s) if callable(iterations) else iterations, buffer
-                )
+                jobs[i] = prepare(env, s, it, buffer)
             except Exception as e:
                 compiled[i] = (None, e, 0.0)
-
-        def compile_one(i):
-            t0 = time.perf_counter()
-            try:
-                return i, jobs[i]["lowered"].compile(), time.perf_counter() - t0
-            except Exception as e:
-                return i, e, time.perf_counter() - t0
-
-        with ThreadPoolExecutor(compile_workers) as pool:
-            for i, program, seconds in pool.map(compile_one, list(jobs)):
-                compiled[i] = (jobs[i], program, seconds)
+        programs = compile_concurrently({i: j["lowered"] for i, j in jobs.items()}, compile_workers)
+        for i, (program, seconds) in programs.items():
+            compiled[i] = (jobs[i], program, seconds)
     rows = []
     for i, s in enumerate(settings):
         it = iterations(s) if callable(iterations) else iterations

@@ -96,28 +96,27 @@ def parse_overrides(pairs: list[tuple[str, str]], env_name: str) -> tuple[dict, 
     spec = envs.spec(env_name)
     env_types = _field_types(spec.task_config)
     train, learner, tank, env = {}, {}, {}, {}
+    # Dotted groups that map one to one onto a config's fields: (values, types, label).
+    groups = {
+        "learner": (learner, learner_types, "learner"),
+        "env": (env, env_types, env_name),
+    }
     for flag, value in pairs:
         name = flag[2:].replace("-", "_")
-        if name.startswith("learner."):
-            key = name.split(".", 1)[1]
-            if key not in learner_types:
+        group, _, key = name.partition(".")
+        if key and group in groups:
+            values, types, label = groups[group]
+            if key not in types:
                 raise SystemExit(
-                    f"nebjax: error: unknown flag {flag}; learner flags: {sorted(learner_types)}"
+                    f"nebjax: error: unknown flag {flag}; {label} flags: {sorted(types)}"
                 )
-            learner[key] = _parse_value(value, learner_types[key], flag)
+            values[key] = _parse_value(value, types[key], flag)
         elif name.startswith("tank."):
             key = TANK_ALIASES.get(name.split(".", 1)[1], name.split(".", 1)[1])
             if key not in tank_types or key in ("feeding",):
                 known = sorted(k for k in tank_types if k != "feeding") + sorted(TANK_ALIASES)
                 raise SystemExit(f"nebjax: error: unknown flag {flag}; tank flags: {known}")
             tank[key] = _parse_value(value, tank_types[key], flag)
-        elif name.startswith("env."):
-            key = name.split(".", 1)[1]
-            if key not in env_types:
-                raise SystemExit(
-                    f"nebjax: error: unknown flag {flag}; {env_name} flags: {sorted(env_types)}"
-                )
-            env[key] = _parse_value(value, env_types[key], flag)
         elif name in train_types:
             train[name] = _parse_value(value, train_types[name], flag)
         else:
