@@ -77,24 +77,40 @@ def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[flo
     return statistics.median(times), times
 
 
-def compile_concurrently(lowered: dict, workers: int) -> dict:
-    """``{key: lowered}`` -> ``{key: (compiled or the exception, compile seconds)}``.
+def compile_concurrently(lowerers: dict, workers: int) -> dict:
+    """``{key: lower}`` -> ``{key: (value, compiled or the exception, lower_s, compile_s)}``.
 
-    ``workers`` programs are compiled at a time in threads (XLA compiles without the GIL);
-    tracing (``lower``) must have happened before, it holds the GIL.
+    Each ``lower()`` returns ``(value, lowered)``. The calls run here, one after the other
+    (tracing holds the GIL), and each program's compile starts in a pool of ``workers`` threads
+    as soon as it is traced (XLA compiles without the GIL), so tracing the next program overlaps
+    compiling the earlier ones. ``compile_s`` is a program's own compile call under that
+    concurrency; an exception (e.g. out of memory) is returned in place of its program.
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    def compile_one(key):
+    def compile_one(lowered):
         t0 = time.perf_counter()
         try:
-            program = lowered[key].compile()
-        except Exception as e:  # e.g. out of memory: the caller records it per program
+            program = lowered.compile()
+        except Exception as e:  # the caller records it per program
             program = e
-        return key, program, time.perf_counter() - t0
+        return program, time.perf_counter() - t0
 
+    done, futures = {}, {}
     with ThreadPoolExecutor(workers) as pool:
-        return {key: (program, s) for key, program, s in pool.map(compile_one, list(lowered))}
+        for key, lower in lowerers.items():
+            t0 = time.perf_counter()
+            try:
+                value, lowered = lower()
+            except Exception as e:
+                done[key] = (None, e, time.perf_counter() - t0, 0.0)
+                continue
+            futures[key] = (value, time.perf_counter() - t0, pool.submit(compile_one, lowered))
+            del lowered
+        for key, (value, lower_s, future) in futures.items():
+            program, compile_s = future.result()
+            done[key] = (value, program, lower_s, compile_s)
+    return {key: done[key] for key in lowerers}
 
 
 def program_bytes(compiled) -> int | None:

@@ -17,6 +17,7 @@ as one section.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 import jax
@@ -58,13 +59,16 @@ def variants(name: str) -> tuple[dict, int]:
 
     # What the training loop steps: time limit and a fresh-key reset of every finished env.
     training = AutoResetWrapper(EpisodeWrapper(neb, envs.spec(name).episode_length, 1))
-    return {
+    table = {
         "engine": (lambda k: bare.reset(k).pipeline_state, engine_step),
         "task": (bare.reset, bare.step),
         "neb": (neb_plain.reset, neb_plain.step),
         "neb_augmented": (neb.reset, neb.step),
         "neb_training": (training.reset, training.step),
-    }, bare.action_size
+    }
+    # Jitted once per variant, so a variant's Python is traced once for all sizes (vmap then
+    # batches the traced function); XLA inlines the calls, the compiled program is the same.
+    return {v: (jax.jit(r), jax.jit(s)) for v, (r, s) in table.items()}, bare.action_size
 
 
 def rollout_fn(reset, step, action_size: int, num_envs: int, steps: int):
@@ -133,9 +137,10 @@ def run_section(
 ) -> list[dict]:
     """Measure every variant at every size; ``on_row(rows)`` after each size (progressive).
 
-    With ``compile_workers > 1`` all programs are traced first, then compiled that many at a
-    time in threads (XLA compiles without the GIL), then timed one after the other; each
-    program's ``compile_seconds`` is then its own trace + compile time under that concurrency.
+    With ``compile_workers > 1`` the programs are traced one after the other and compiled that
+    many at a time in threads while the next ones are traced, then timed one after the other;
+    each program's ``compile_seconds`` is then its own trace + compile time under that
+    concurrency.
     """
     table, action_size = variants(env)
     key = jax.random.PRNGKey(0)
@@ -146,15 +151,16 @@ def run_section(
 
     built: dict = {}
     if compile_workers > 1:
-        lowered, lower_s = {}, {}
-        for n, v in jobs:
-            t0 = time.perf_counter()
+
+        def lower(n, v):
             run = rollout_fn(*table[v], action_size, n, n_steps(n))
-            lowered[n, v] = jax.jit(run).lower(key)
-            lower_s[n, v] = time.perf_counter() - t0
-        for job, (compiled, seconds) in compile_concurrently(lowered, compile_workers).items():
-            built[job] = (compiled, lower_s[job], seconds)
-        del lowered
+            return None, jax.jit(run).lower(key)
+
+        lowerers = {job: functools.partial(lower, *job) for job in jobs}
+        for job, (_, compiled, lower_s, compile_s) in compile_concurrently(
+            lowerers, compile_workers
+        ).items():
+            built[job] = (compiled, lower_s, compile_s)
         print(f"throughput: compiled {len(jobs)} programs, {compile_workers} at a time", flush=True)
 
     rows = []

@@ -11,6 +11,7 @@ env with observation and reward augmentation, as ``nebjax train`` runs it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import jax
@@ -112,8 +113,8 @@ def run_section(
     """Measure each setting; add the ratio to the env-only throughput at the same num_envs.
 
     ``iterations`` is an int or a function of the setting (to keep each chunk a few seconds).
-    With ``compile_workers > 1`` every setting is traced first and the programs are compiled
-    that many at a time in threads, then timed one after the other.
+    With ``compile_workers > 1`` each setting's program is compiled in a thread pool of that
+    size while the next one is traced, then they are timed one after the other.
     """
     env_rate = {
         r["num_envs"]: r["neb_augmented"]["env_steps_per_second"]
@@ -122,16 +123,16 @@ def run_section(
     }
     compiled = {}
     if compile_workers > 1:
-        jobs = {}
-        for i, s in enumerate(settings):
-            it = iterations(s) if callable(iterations) else iterations
-            try:
-                jobs[i] = prepare(env, s, it, buffer)
-            except Exception as e:
-                compiled[i] = (None, e, 0.0)
-        programs = compile_concurrently({i: j["lowered"] for i, j in jobs.items()}, compile_workers)
-        for i, (program, seconds) in programs.items():
-            compiled[i] = (jobs[i], program, seconds)
+
+        def lower(s):
+            job = prepare(env, s, iterations(s) if callable(iterations) else iterations, buffer)
+            return job, job.pop("lowered")
+
+        lowerers = {i: functools.partial(lower, s) for i, s in enumerate(settings)}
+        for i, (job, program, _, seconds) in compile_concurrently(
+            lowerers, compile_workers
+        ).items():
+            compiled[i] = (job, program, seconds)
     rows = []
     for i, s in enumerate(settings):
         it = iterations(s) if callable(iterations) else iterations
