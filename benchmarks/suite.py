@@ -18,6 +18,7 @@ records whether one was configured.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -192,62 +193,79 @@ def main(argv=None) -> int:
         write_json(path, result)
 
     t_prev = previous.get("elapsed_seconds", 0.0)  # --update: seconds of the earlier commands
+    result["section_seconds"] = dict(previous.get("section_seconds", {}))
     save()
+
+    @contextlib.contextmanager
+    def timed(name):  # wall-clock of one section, compile included, kept in the file
+        t0 = time.time()
+        yield
+        result["section_seconds"][name] = time.time() - t0
+        save()
+
     if "throughput" in sections:
-        throughput.run_section(
-            args.env,
-            prof["num_envs"],
-            prof["steps"],
-            tuple(prof["variants"]),
-            prof["repeats"],
-            lambda rows: save("throughput", rows),
-            prof.get("compile_workers", 1),
-        )
+        with timed("throughput"):
+            throughput.run_section(
+                args.env,
+                prof["num_envs"],
+                prof["steps"],
+                tuple(prof["variants"]),
+                prof["repeats"],
+                lambda rows: save("throughput", rows),
+                prof.get("compile_workers", 1),
+            )
     if "training" in sections:
-        training.run_section(
-            args.env,
-            prof["training"],
-            prof["training_iterations"],
-            prof["repeats"],
-            prof.get("buffer", 1_000_000),
-            result.get("throughput", []),
-            lambda rows: save("training", rows),
-            prof.get("compile_workers", 1),
-        )
+        with timed("training"):
+            training.run_section(
+                args.env,
+                prof["training"],
+                prof["training_iterations"],
+                prof["repeats"],
+                prof.get("buffer", 1_000_000),
+                result.get("throughput", []),
+                lambda rows: save("training", rows),
+                prof.get("compile_workers", 1),
+            )
     if "peers" in sections:
-        peers.run_section(args.env, prof["peers"], lambda out: save("peers", dict(out)))
+        with timed("peers"):
+            peers.run_section(args.env, prof["peers"], lambda out: save("peers", dict(out)))
     if "solve" in sections:
-        if prof["solve"] is None:
-            rate = next(
-                (
-                    r["env_steps_per_second"]
-                    for r in result.get("training", [])
-                    if (r["num_envs"], r["updates_per_step"], r["batch_size"]) == (1024, 16, 512)
-                    and "env_steps_per_second" in r
-                ),
-                None,
-            )
-            save(
-                "solve",
-                {
-                    "skipped": f"not run in the {args.profile!r} profile",
-                    "estimated_hours_per_seed": (
-                        RECIPE_STEPS_TO_SOLVE / rate / 3600 if rate else None
+        with timed("solve"):
+            if prof["solve"] is None:
+                rate = next(
+                    (
+                        r["env_steps_per_second"]
+                        for r in result.get("training", [])
+                        if (r["num_envs"], r["updates_per_step"], r["batch_size"])
+                        == (1024, 16, 512)
+                        and "env_steps_per_second" in r
                     ),
-                    "estimate_from": f"{RECIPE_STEPS_TO_SOLVE} env steps at the measured "
-                    "recipe-setting training rate (1024 envs, 16 x 512)",
-                },
-            )
-        else:
-            left = args.budget_seconds - (time.time() - t_start)
-            cap = min(args.solve_seconds or prof["solve"]["max_seconds"], left - 20)
-            if cap < 60:
-                save("solve", {"skipped": f"only {left:.0f} s of --budget_seconds left"})
+                    None,
+                )
+                save(
+                    "solve",
+                    {
+                        "skipped": f"not run in the {args.profile!r} profile",
+                        "estimated_hours_per_seed": (
+                            RECIPE_STEPS_TO_SOLVE / rate / 3600 if rate else None
+                        ),
+                        "estimate_from": f"{RECIPE_STEPS_TO_SOLVE} env steps at the measured "
+                        "recipe-setting training rate (1024 envs, 16 x 512)",
+                    },
+                )
             else:
-                print(f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s", flush=True)
-                seeds = prof["solve"]["seeds"]
-                save("solve", solve.run(args.out, args.env, seeds, max_seconds=cap))
-                print(f"time-to-solve: {result['solve'].get('per_seed')}", flush=True)
+                left = args.budget_seconds - (time.time() - t_start)
+                cap = min(args.solve_seconds or prof["solve"]["max_seconds"], left - 20)
+                if cap < 60:
+                    save("solve", {"skipped": f"only {left:.0f} s of --budget_seconds left"})
+                else:
+                    print(
+                        f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s",
+                        flush=True,
+                    )
+                    seeds = prof["solve"]["seeds"]
+                    save("solve", solve.run(args.out, args.env, seeds, max_seconds=cap))
+                    print(f"time-to-solve: {result['solve'].get('per_seed')}", flush=True)
     save()
     if result.get("throughput"):
         from benchmarks.plot import throughput_plot
