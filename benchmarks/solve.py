@@ -1,12 +1,13 @@
 """Time-to-solve: wall-clock from the command's start to the success criterion, per seed.
 
 Runs ``nebjax train`` (the env's recipe) as a subprocess with ``--seeds N`` (one vmapped
-program), evaluating every ``eval_every`` env steps and stopping once every seed has reached
-``solve_rate`` inference success (or at ``max_seconds``). A seed's time is the ``wall_time`` of
-its first evaluation at or above the rate, read after that evaluation and counted from the
-process start, so imports, compilation and evaluations are included. Reported: each seed's
-time and env steps, their median (``None`` when fewer than half the seeds solved), and the
-whole command's wall-clock.
+program), evaluating every ``eval_every`` env steps and stopping once more than half of the
+seeds have reached ``solve_rate`` inference success, which fixes the median (or at
+``max_seconds``); a seed still unsolved then is reported as such. A seed's time is the
+``wall_time`` of its first evaluation at or above the rate, read after that evaluation and
+counted from the process start, so imports, compilation and evaluations are included.
+Reported: each seed's time and env steps, their median (``None`` when fewer than half the
+seeds solved), and the whole command's wall-clock.
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ def run(
         "0",
         "--stop_when_solved",
         "true",
+        # Stop once the median is known: more than half of the seeds solved.
+        "--solved_seeds",
+        str(seeds // 2 + 1),
         "--max_seconds",
         str(max_seconds),
         "--out",

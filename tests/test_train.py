@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -330,6 +331,33 @@ def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, 
     assert (out / "eval_rollout.png").exists()
     with pytest.raises(SystemExit, match="plot_seed"):
         main(["eval", str(out), "--plot_seed", "2"])
+
+
+def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
+    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved."""
+
+    first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # seed 0's eval key (seed + 1e4)
+
+    def evaluate(self, actor_params, key):  # vmapped over seeds: only seed 0 "solves"
+        solved = jnp.all(key == first).astype(jnp.float32)
+        return {"eval/success_rate": solved, "eval/max_energy": jnp.zeros(())}
+
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
+    out = tmp_path / "run"
+    argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
+    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
+    base = [*argv, "--stop_when_solved", "true", "--out", str(out), "--quiet"]
+    assert main([*base, "--solved_seeds", "1"]) == 0
+    rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
+    assert [r["step"] for r in rows] == [8, 16]
+    assert rows[-1]["solved_wall_time"] == [rows[-1]["eval_wall_time"], None]
+    shutil.rmtree(out)
+    assert main(base) == 0  # every seed (the default) never happens: runs to --total_steps
+    assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 48
+    with pytest.raises(SystemExit, match="solved_seeds"):
+        main([*base, "--solved_seeds", "3"])
 
 
 def test_a_later_run_in_the_same_process_counts_from_its_own_start():

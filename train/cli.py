@@ -288,7 +288,8 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
                 row["solved_wall_time"] = [None if np.isnan(x) else float(x) for x in solved_at]
         _write_metrics(run_dir, [row])
         out_of_time = bool(tc.max_seconds) and time.time() - t_start > tc.max_seconds
-        all_solved = tc.stop_when_solved and not np.isnan(solved_at).any()
+        enough = tc.solved_seeds or tc.seeds
+        all_solved = tc.stop_when_solved and (~np.isnan(solved_at)).sum() >= enough
         last = i == tc.num_chunks - 1 or out_of_time or all_solved
         if tc.checkpoint_every and steps % tc.checkpoint_every == 0 or last:
             checkpoint.save(run_dir, steps, state)
@@ -306,7 +307,8 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             print(f"stopping: --max_seconds {tc.max_seconds} reached at step {steps}")
             break
         if all_solved:
-            print(f"stopping: every seed reached {tc.solve_rate:.0%} eval success (step {steps})")
+            who = "every seed" if enough == tc.seeds else f"{enough} of {tc.seeds} seeds"
+            print(f"stopping: {who} reached {tc.solve_rate:.0%} eval success (step {steps})")
             break
     bar.close()
     plots.training_plots(run_dir, emax=float(resolve_tank(envs.spec(tc.env).tank, tank).e_max))

@@ -47,7 +47,8 @@ class TrainConfig:
     episode_length: int = 0  # 0: the env's registered length
     max_seconds: float = 0.0  # stop (checkpoint, plots) after the chunk that passes this; 0: off
     solve_rate: float = 0.9  # eval success rate that counts as solved (time-to-solve)
-    stop_when_solved: bool = False  # stop once every seed has reached solve_rate
+    stop_when_solved: bool = False  # stop once `solved_seeds` seeds have reached solve_rate
+    solved_seeds: int = 0  # with stop_when_solved: how many seeds must have solved; 0: all
 
     def __post_init__(self):
         if self.env not in envs.names():
@@ -60,6 +61,10 @@ class TrainConfig:
             raise ValueError(f"--solve_rate must be in (0, 1], got {self.solve_rate}")
         if self.stop_when_solved and not self.eval_every:
             raise ValueError("--stop_when_solved needs --eval_every > 0 (solved is an eval result)")
+        if not 0 <= self.solved_seeds <= self.seeds:
+            raise ValueError(
+                f"--solved_seeds must be in [0, --seeds={self.seeds}], got {self.solved_seeds}"
+            )
         for name in ("eval_every", "checkpoint_every", "episode_length", "max_seconds"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name} must be >= 0, got {getattr(self, name)}")
