@@ -25,7 +25,7 @@ import time
 from benchmarks.common import write_json
 
 
-def run(
+def start(
     out_dir: str,
     env: str = "reacher2d",
     seeds: int = 3,
@@ -33,9 +33,9 @@ def run(
     max_seconds: float = 300.0,
     extra: tuple[str, ...] = (),
 ) -> dict:
+    """Launch the ``nebjax train`` subprocess; :func:`finish` waits for it and reads its logs."""
     # The run (its checkpoints are large) goes to a scratch folder; its logs are copied out.
     run_dir = tempfile.mkdtemp(prefix=f"nebjax-solve-{env}-")
-    keep = os.path.join(out_dir, f"solve-{env}")
     cmd = [
         sys.executable,
         "-m",
@@ -61,35 +61,79 @@ def run(
         "--quiet",
         *extra,
     ]
+    log = tempfile.TemporaryFile("w+")
     t0 = time.time()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.time() - t0
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
+    return {
+        "proc": proc,
+        "log": log,
+        "t0": t0,
+        "cmd": cmd,
+        "run_dir": run_dir,
+        "keep": os.path.join(out_dir, f"solve-{env}"),
+        "seeds": seeds,
+        "eval_every": eval_every,
+        "max_seconds": max_seconds,
+    }
+
+
+def wait_first_chunk(run: dict, poll: float = 1.0) -> float:
+    """Block until the run has logged its first chunk (compiled and running) or exited."""
+    path = os.path.join(run["run_dir"], "metrics.jsonl")
+    while run["proc"].poll() is None and not os.path.exists(path):
+        time.sleep(poll)
+    return time.time() - run["t0"]
+
+
+def finish(run: dict) -> dict:
+    """Wait for the subprocess, copy its logs next to the result file and summarise them."""
+    proc, run_dir, keep, seeds = run["proc"], run["run_dir"], run["keep"], run["seeds"]
+    proc.wait()
+    wall = time.time() - run["t0"]
+    run["log"].seek(0)
+    output = run["log"].read()
     os.makedirs(keep, exist_ok=True)
     for name in os.listdir(run_dir):
         if name.endswith((".json", ".jsonl", ".csv", ".png")):
             shutil.copy(os.path.join(run_dir, name), keep)
     with open(os.path.join(keep, "output.txt"), "w") as f:
-        f.write(proc.stdout[-20000:] + proc.stderr[-20000:])
+        f.write(output[-40000:])
     shutil.rmtree(run_dir, ignore_errors=True)
-    run_dir = keep
     result = {
-        "command": " ".join(["nebjax", *cmd[3:]]),
+        "command": _shown(run["cmd"]),
         "seeds": seeds,
-        "max_seconds": max_seconds,
+        "max_seconds": run["max_seconds"],
         "returncode": proc.returncode,
         "command_wall_seconds": wall,
     }
     if proc.returncode != 0:
-        result["error"] = proc.stderr[-2000:]
+        result["error"] = output[-2000:]
         return result
-    rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
-    config = json.load(open(os.path.join(run_dir, "config.json")))["train"]
+    rows = [json.loads(x) for x in open(os.path.join(keep, "metrics.jsonl"))]
+    config = json.load(open(os.path.join(keep, "config.json")))["train"]
     result.update(
         summarize(
-            rows, seeds, config["solve_rate"], config["num_envs"], eval_every, config["eval_envs"]
+            rows,
+            seeds,
+            config["solve_rate"],
+            config["num_envs"],
+            run["eval_every"],
+            config["eval_envs"],
         )
     )
     return result
+
+
+def _shown(cmd: list[str]) -> str:
+    """The command as a user types it, without the scratch ``--out`` folder."""
+    args = cmd[3:]
+    i = args.index("--out")
+    return " ".join(["nebjax", *args[:i], *args[i + 2 :]])
+
+
+def run(out_dir: str, env: str = "reacher2d", seeds: int = 3, **kwargs) -> dict:
+    """:func:`start` then :func:`finish`: the time-to-solve run, alone on the device."""
+    return finish(start(out_dir, env, seeds, **kwargs))
 
 
 def summarize(rows, seeds, rate, num_envs, eval_every, eval_episodes) -> dict:

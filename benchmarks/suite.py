@@ -43,7 +43,8 @@ PROFILES = {
             Setting(64, 64, 256),
         ],
         "training_iterations": 50,
-        "solve": {"seeds": 3, "max_seconds": 330.0},
+        # Started first; the other sections compile on the host while it trains (see main).
+        "solve": {"seeds": 3, "max_seconds": 330.0, "overlap": True},
         "peers": {"mujoco_c": 20_000, "gymnasium": 20_000, "sb3_ddpg": 2_000},
     },
     "cpu": {
@@ -139,6 +140,11 @@ def main(argv=None) -> int:
     )
     p.add_argument("--solve_seconds", type=float, default=None, help="cap of the time-to-solve run")
     p.add_argument(
+        "--no_overlap",
+        action="store_true",
+        help="run time-to-solve after the other sections instead of during their compilation",
+    )
+    p.add_argument(
         "--update",
         action="store_true",
         help="start from DIR/<device>.json and replace only the sections run now",
@@ -203,33 +209,76 @@ def main(argv=None) -> int:
         result["section_seconds"][name] = time.time() - t0
         save()
 
+    workers = prof.get("compile_workers", 1)
+    solve_prof = prof["solve"] if "solve" in sections else None
+    overlap = bool(
+        solve_prof
+        and solve_prof.get("overlap")
+        and not args.no_overlap
+        and workers > 1
+        and {"throughput", "training"} & set(sections)
+    )
+    running = None
+    if overlap:
+        # The GPU is the time-to-solve run's alone while it trains; meanwhile the host traces
+        # and compiles the other sections' programs (CPU work), which are timed after it ends.
+        cap = args.solve_seconds or solve_prof["max_seconds"]
+        print(f"time-to-solve: {solve_prof['seeds']} seeds, cap {cap:.0f} s", flush=True)
+        running = solve.start(
+            args.out,
+            args.env,
+            solve_prof["seeds"],
+            solve_prof.get("eval_every", 1_024_000),
+            cap,
+            tuple(solve_prof.get("extra", ())),
+        )
+        first = solve.wait_first_chunk(running)  # its own compile runs with the host idle
+        print(f"time-to-solve: first chunk after {first:.0f} s; compiling the rest", flush=True)
+    plans = {}
+    try:
+        with timed("compile_ahead" if workers > 1 else "build"):
+            if "throughput" in sections:
+                plans["throughput"] = throughput.build(
+                    args.env, prof["num_envs"], prof["steps"], tuple(prof["variants"]), workers
+                )
+            if "training" in sections:
+                plans["training"] = training.build(
+                    args.env,
+                    prof["training"],
+                    prof["training_iterations"],
+                    prof.get("buffer", 1_000_000),
+                    workers,
+                )
+    except BaseException:
+        if running:  # do not leave the training subprocess behind
+            running["proc"].kill()
+        raise
+    if running:
+        solved = solve.finish(running)
+        solved["overlapped_with"] = (
+            "tracing and compiling the throughput and training programs on the host CPU, "
+            "after this run's first chunk; nothing else ran on the device"
+        )
+        result["section_seconds"]["solve"] = solved["command_wall_seconds"]
+        save("solve", solved)
+        print(f"time-to-solve: {solved.get('per_seed')}", flush=True)
     if "throughput" in sections:
         with timed("throughput"):
-            throughput.run_section(
-                args.env,
-                prof["num_envs"],
-                prof["steps"],
-                tuple(prof["variants"]),
-                prof["repeats"],
-                lambda rows: save("throughput", rows),
-                prof.get("compile_workers", 1),
+            throughput.time_built(
+                plans.pop("throughput"), prof["repeats"], lambda rows: save("throughput", rows)
             )
     if "training" in sections:
         with timed("training"):
-            training.run_section(
-                args.env,
-                prof["training"],
-                prof["training_iterations"],
+            training.time_built(
+                plans.pop("training"),
                 prof["repeats"],
-                prof.get("buffer", 1_000_000),
                 result.get("throughput", []),
                 lambda rows: save("training", rows),
-                prof.get("compile_workers", 1),
             )
     if "peers" in sections:
         with timed("peers"):
             peers.run_section(args.env, prof["peers"], lambda out: save("peers", dict(out)))
-    if "solve" in sections:
+    if "solve" in sections and not overlap:
         with timed("solve"):
             if prof["solve"] is None:
                 rate = next(

@@ -126,22 +126,19 @@ def add_ratios(row: dict) -> None:
             row[f"ratio_{a}_over_{b}"] = ra["env_steps_per_second"] / rb["env_steps_per_second"]
 
 
-def run_section(
+def build(
     env: str,
     num_envs: list[int],
     steps: int | dict[int, int],
     names: tuple[str, ...] = VARIANTS,
-    repeats: int = 3,
-    on_row=None,
     compile_workers: int = 1,
-) -> list[dict]:
-    """Measure every variant at every size; ``on_row(rows)`` after each size (progressive).
-
-    With ``compile_workers > 1`` the programs are traced one after the other and compiled that
-    many at a time in threads while the next ones are traced, then timed one after the other;
-    each program's ``compile_seconds`` is then its own trace + compile time under that
-    concurrency.
-    """
+) -> dict:
+    """Every (size, variant) program of the section, compiled ahead of timing when
+    ``compile_workers > 1``: traced one after the other and compiled that many at a time in
+    threads while the next ones are traced (XLA compiles without the GIL). Each program's
+    ``compile_seconds`` is then its own trace + compile time under that concurrency. With one
+    worker nothing is compiled here: :func:`time_built` compiles each program just before
+    timing it."""
     table, action_size = variants(env)
     key = jax.random.PRNGKey(0)
     jobs = [(n, v) for n in num_envs for v in names]
@@ -162,9 +159,23 @@ def run_section(
         ).items():
             built[job] = (compiled, lower_s, compile_s)
         print(f"throughput: compiled {len(jobs)} programs, {compile_workers} at a time", flush=True)
+    return {
+        "env": env,
+        "num_envs": num_envs,
+        "names": names,
+        "n_steps": n_steps,
+        "table": table,
+        "action_size": action_size,
+        "compile_workers": compile_workers,
+        "built": built,
+    }
 
+
+def time_built(plan: dict, repeats: int = 3, on_row=None) -> list[dict]:
+    """Time every program of :func:`build`'s plan; ``on_row(rows)`` after each size."""
+    env, names, n_steps, built = plan["env"], plan["names"], plan["n_steps"], plan["built"]
     rows = []
-    for n in num_envs:
+    for n in plan["num_envs"]:
         row = {"num_envs": n}
         for v in names:
             try:
@@ -176,11 +187,11 @@ def run_section(
                     m.update(
                         compile_seconds=lower_s + compile_s,
                         lower_seconds=lower_s,
-                        compile_workers=compile_workers,
+                        compile_workers=plan["compile_workers"],
                     )
                     del compiled
                 else:
-                    m = measure(*table[v], action_size, n, n_steps(n), repeats)
+                    m = measure(*plan["table"][v], plan["action_size"], n, n_steps(n), repeats)
                 row[v] = m
             except Exception as e:  # out of memory at large sizes: record it and go on
                 row[v] = {"error": f"{type(e).__name__}: {str(e)[:300]}"}
@@ -195,6 +206,19 @@ def run_section(
         if on_row:
             on_row(rows)
     return rows
+
+
+def run_section(
+    env: str,
+    num_envs: list[int],
+    steps: int | dict[int, int],
+    names: tuple[str, ...] = VARIANTS,
+    repeats: int = 3,
+    on_row=None,
+    compile_workers: int = 1,
+) -> list[dict]:
+    """Measure every variant at every size (:func:`build`, then :func:`time_built`)."""
+    return time_built(build(env, num_envs, steps, names, compile_workers), repeats, on_row)
 
 
 def main(argv=None) -> None:

@@ -100,32 +100,20 @@ def measure(env: str, s: Setting, iterations: int, repeats: int = 3, buffer: int
     return time_chunks(job, compiled, time.perf_counter() - t0, repeats)
 
 
-def run_section(
-    env: str,
-    settings,
-    iterations,
-    repeats: int,
-    buffer: int,
-    env_rows=(),
-    on_row=None,
-    compile_workers: int = 1,
-):
-    """Measure each setting; add the ratio to the env-only throughput at the same num_envs.
+def build(env: str, settings, iterations, buffer: int, compile_workers: int = 1) -> dict:
+    """Each setting's run state and program, compiled ahead of timing when
+    ``compile_workers > 1`` (compiled in a thread pool of that size while the next one is
+    traced). ``iterations`` is an int or a function of the setting (to keep each chunk a few
+    seconds)."""
 
-    ``iterations`` is an int or a function of the setting (to keep each chunk a few seconds).
-    With ``compile_workers > 1`` each setting's program is compiled in a thread pool of that
-    size while the next one is traced, then they are timed one after the other.
-    """
-    env_rate = {
-        r["num_envs"]: r["neb_augmented"]["env_steps_per_second"]
-        for r in env_rows
-        if "env_steps_per_second" in r.get("neb_augmented", {})
-    }
+    def n_iterations(s):
+        return iterations(s) if callable(iterations) else iterations
+
     compiled = {}
     if compile_workers > 1:
 
         def lower(s):
-            job = prepare(env, s, iterations(s) if callable(iterations) else iterations, buffer)
+            job = prepare(env, s, n_iterations(s), buffer)
             return job, job.pop("lowered")
 
         lowerers = {i: functools.partial(lower, s) for i, s in enumerate(settings)}
@@ -133,19 +121,37 @@ def run_section(
             lowerers, compile_workers
         ).items():
             compiled[i] = (job, program, seconds)
+    return {
+        "env": env,
+        "settings": list(settings),
+        "n_iterations": n_iterations,
+        "buffer": buffer,
+        "compile_workers": compile_workers,
+        "compiled": compiled,
+    }
+
+
+def time_built(plan: dict, repeats: int, env_rows=(), on_row=None) -> list[dict]:
+    """Time each setting of :func:`build`'s plan; add the ratio to the env-only throughput at
+    the same num_envs (``env_rows``: the throughput section's rows)."""
+    env_rate = {
+        r["num_envs"]: r["neb_augmented"]["env_steps_per_second"]
+        for r in env_rows
+        if "env_steps_per_second" in r.get("neb_augmented", {})
+    }
+    env, compiled = plan["env"], plan["compiled"]
     rows = []
-    for i, s in enumerate(settings):
-        it = iterations(s) if callable(iterations) else iterations
+    for i, s in enumerate(plan["settings"]):
         try:
             if i in compiled:
                 job, program, seconds = compiled.pop(i)
                 if isinstance(program, Exception):
                     raise program
                 row = time_chunks(job, program, seconds, repeats)
-                row["compile_workers"] = compile_workers
+                row["compile_workers"] = plan["compile_workers"]
                 del job, program
             else:
-                row = measure(env, s, it, repeats, buffer)
+                row = measure(env, s, plan["n_iterations"](s), repeats, plan["buffer"])
         except Exception as e:  # out of memory: record it and go on
             row = {**dataclasses.asdict(s), "error": f"{type(e).__name__}: {str(e)[:300]}"}
         if s.num_envs in env_rate and "env_steps_per_second" in row:
@@ -160,3 +166,18 @@ def run_section(
         if on_row:
             on_row(rows)
     return rows
+
+
+def run_section(
+    env: str,
+    settings,
+    iterations,
+    repeats: int,
+    buffer: int,
+    env_rows=(),
+    on_row=None,
+    compile_workers: int = 1,
+):
+    """Measure each setting (:func:`build`, then :func:`time_built`)."""
+    plan = build(env, settings, iterations, buffer, compile_workers)
+    return time_built(plan, repeats, env_rows, on_row)

@@ -40,6 +40,33 @@ def test_smoke_suite_writes_every_section(tmp_path):
     assert path.with_name(path.stem + "-throughput.png").stat().st_size > 1000
 
 
+def test_time_to_solve_runs_while_the_other_programs_compile(tmp_path, monkeypatch):
+    """The overlapped order: solve subprocess first, other sections compiled meanwhile."""
+    tiny = ["--num_envs", "4", "--total_steps", "32", "--log_every", "8", "--eval_envs", "2"]
+    tiny += ["--episode_length", "5", "--learner.batch_size", "4"]
+    tiny += ["--learner.buffer_capacity", "64", "--learner.actor_hidden", "8"]
+    tiny += ["--learner.critic_hidden", "8"]
+    prof = dict(suite.PROFILES["smoke"], variants=("neb_augmented",))
+    prof["solve"] = {
+        "seeds": 3,
+        "max_seconds": 60,
+        "overlap": True,
+        "eval_every": 16,
+        "extra": tiny,
+    }
+    monkeypatch.setitem(suite.PROFILES, "smoke", prof)
+    argv = ["--profile", "smoke", "--out", str(tmp_path), "--sections", "throughput,solve"]
+    assert suite.main(argv) == 0
+    r = json.load(open(next(tmp_path.glob("*.json"))))
+    s = r["solve"]
+    assert s["returncode"] == 0 and "overlapped_with" in s, s.get("error")
+    assert "--solved_seeds 2" in s["command"] and "--out" not in s["command"]
+    assert len(s["per_seed"]) == 3 and [e["step"] for e in s["eval_curve"]] == [16, 32]
+    assert r["throughput"][0]["neb_augmented"]["env_steps_per_second"] > 0
+    assert {"compile_ahead", "throughput", "solve"} <= set(r["section_seconds"])
+    assert (tmp_path / "solve-reacher2d" / "metrics.jsonl").exists()
+
+
 def test_bad_suite_flags_are_named():
     with pytest.raises(SystemExit):
         suite.main(["--out", "/tmp/x", "--sections", "throughput,speed"])
