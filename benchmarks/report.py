@@ -137,10 +137,33 @@ def device_section(path: str, r: dict) -> list[str]:
         ]
     lines += ["", *solve_lines(r.get("solve"))]
     lines += peer_lines(r.get("peers", {}), s)
+    lines += suite_lines(r)
     png = path.replace(".json", "-throughput.png")
     if os.path.exists(os.path.join(ROOT, png)):
         lines += ["", f"![env-steps/s vs envs on {r['device']}]({png})"]
     return lines + [""]
+
+
+SUITE_TARGET_SECONDS = {"gpu": 540.0}  # the GPU suite: one command under 9 minutes
+
+
+def suite_lines(r: dict) -> list[str]:
+    """The suite's own wall-clock, per phase, against its target where it has one."""
+    phases = r.get("section_seconds")
+    if not phases:
+        return []
+    commands = len(r.get("commands", [])) or 1
+    parts = ", ".join(f"{k.replace('_', ' ')} {v:.0f} s" for k, v in phases.items())
+    line = (
+        f"Suite wall-clock: {r['elapsed_seconds']:.0f} s in {commands} command"
+        f"{'s' if commands > 1 else ''} ({parts})"
+    )
+    target = SUITE_TARGET_SECONDS.get(r.get("profile"))
+    if target:
+        met = commands == 1 and r["elapsed_seconds"] <= target
+        line += f"; target one command under {target / 60:.0f} min: "
+        line += "met" if met else "**missed**"
+    return ["", line + "."]
 
 
 def _mib(x: int | None) -> str:
@@ -203,6 +226,8 @@ def solve_lines(sv: dict | None) -> list[str]:
         )
     if "command_wall_seconds" in sv:
         lines.append(f"The whole command took {sv['command_wall_seconds']:.0f} s.")
+    if sv.get("overlapped_with"):
+        lines.append(f"While it trained, the suite was {sv['overlapped_with']}.")
     if sv.get("note"):
         lines.append(sv["note"])
     lines.append(f"Command: `{sv['command']}`.")
