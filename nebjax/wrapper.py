@@ -15,6 +15,8 @@ The tank state lives in ``state.info["tank"]``, so ``jax.vmap`` over environment
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Literal
 
@@ -283,3 +285,24 @@ class AutoResetWrapper(Wrapper):
             obs=where_done(fresh.obs, nstate.obs),
             info=info,
         )
+
+
+def with_tank(env: Env, **values) -> Env:
+    """A copy of ``env`` (a chain of brax wrappers) whose :class:`NEBWrapper` has the tank
+    fields ``values`` replaced; the originals are untouched.
+
+    The values may be traced, so this is how one program vmaps over a tank parameter
+    (``nebjax train --sweep k=5,10,15``): call it inside the vmapped function with that run's
+    value. Validation of traced values is skipped; check them concretely beforehand
+    (e.g. ``dataclasses.replace(config, k=v)`` for each ``v``).
+    """
+    if isinstance(env, NEBWrapper):
+        new = copy.copy(env)
+        new.tank = dataclasses.replace(env.tank, **values)
+        return new
+    inner = getattr(env, "env", None)
+    if inner is None:
+        raise ValueError(f"with_tank: no NEBWrapper inside {type(env).__name__}")
+    new = copy.copy(env)
+    new.env = with_tank(inner, **values)
+    return new

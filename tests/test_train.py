@@ -199,6 +199,38 @@ def test_seeds_vmap_independent_runs():
     assert first.shape[0] == 2 and not np.allclose(first[0], first[1])
 
 
+def test_sweep_runs_equal_plain_runs_with_each_value():
+    """``--sweep k=5,30``: one program, the traced K of each run is the one it trains with."""
+    learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
+    sweep = Trainer(_tiny(8, sweep="k=5,30"), learner)
+    ls, stats = sweep.chunk_fn()(sweep.init_runs())
+    assert ls.sweep.tolist() == [5.0, 30.0]
+    energy_in = ls.env_state.info["tank"].total_energy_in
+    assert not np.allclose(energy_in[0], energy_in[1])  # K reaches the tank
+    for i, k in enumerate((5.0, 30.0)):
+        plain = Trainer(_tiny(8), learner, tank={"k": k})
+        ref, ref_stats = plain.chunk_fn()(plain.init_runs())
+        np.testing.assert_allclose(energy_in[i], ref.env_state.info["tank"].total_energy_in, 1e-5)
+        for a, b in zip(
+            jax.tree.leaves(ls.agent.actor), jax.tree.leaves(ref.agent.actor), strict=True
+        ):
+            np.testing.assert_allclose(a[i], b, rtol=1e-4, atol=1e-6)
+    ev = sweep.evaluate_fn()(ls.agent.actor, jax.random.split(jax.random.PRNGKey(0), 2), ls.sweep)
+    assert ev["eval/success_rate"].shape == (2,)
+
+
+def test_sweep_with_seeds_is_value_major_and_bad_sweeps_are_named():
+    tc = _tiny(8, sweep="tank.emax=8,10", seeds=2)
+    assert (tc.sweep_field, tc.sweep_values, tc.runs) == ("e_max", (8.0, 10.0), 4)
+    trainer = Trainer(tc, LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL))
+    assert trainer.run_sweep_values().tolist() == [8.0, 8.0, 10.0, 10.0]
+    for bad, match in (("q=1,2", "numeric tank field"), ("k=a", "numbers"), ("k", "FIELD=")):
+        with pytest.raises(ValueError, match=match):
+            _tiny(8, sweep=bad)
+    with pytest.raises(SystemExit, match="feeding_coefficient"):  # a negative K, before JAX runs
+        main(["train", "--sweep", "k=5,-1", "--out", "/tmp/nebjax-never-written"])
+
+
 def test_cli_smoke_writes_every_output(tmp_path):
     out = tmp_path / "run"
     rc = main(

@@ -151,7 +151,9 @@ def build_configs(train: dict, learner: dict, tank: dict, env: dict):
         tc = TrainConfig(**train)
         lc = LearnerConfig(**learner)
         spec = envs.spec(tc.env)
-        resolve_tank(spec.tank, tank).validate()
+        base = resolve_tank(spec.tank, tank).validate()
+        for value in tc.sweep_values:
+            dataclasses.replace(base, **{tc.sweep_field: value}).validate()
         spec.task_config(**env)
     except (ValueError, TypeError) as e:
         raise SystemExit(f"nebjax: error: {e}") from None
@@ -257,7 +259,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         disable=args.quiet,
         mininterval=1.0,
     )
-    solved_at = np.full(tc.seeds, np.nan)  # per seed: first eval at >= solve_rate success
+    solved_at = np.full(tc.runs, np.nan)  # per run: first eval at >= solve_rate success
     for i in range(start_chunk, tc.num_chunks):
         t0 = time.time()
         state, stats = chunk(state)
@@ -268,13 +270,14 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             step=steps,
             wall_time=time.time() - t_start,
             chunk_seconds=dt,
-            env_steps_per_second=tc.log_every * tc.seeds / dt,
+            env_steps_per_second=tc.log_every * tc.runs / dt,
         )
         if tc.eval_every and steps % tc.eval_every == 0:
             ev = jax.device_get(
                 evaluate(
                     state.agent.actor,
-                    eval_key if tc.seeds == 1 else jax.random.split(eval_key, tc.seeds),
+                    eval_key if tc.runs == 1 else jax.random.split(eval_key, tc.runs),
+                    state.sweep,
                 )
             )
             row.update(
@@ -288,12 +291,12 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
                 row["solved_wall_time"] = [None if np.isnan(x) else float(x) for x in solved_at]
         _write_metrics(run_dir, [row])
         out_of_time = bool(tc.max_seconds) and time.time() - t_start > tc.max_seconds
-        enough = tc.solved_seeds or tc.seeds
+        enough = tc.solved_seeds or tc.runs
         all_solved = tc.stop_when_solved and (~np.isnan(solved_at)).sum() >= enough
         last = i == tc.num_chunks - 1 or out_of_time or all_solved
         if tc.checkpoint_every and steps % tc.checkpoint_every == 0 or last:
             checkpoint.save(run_dir, steps, state)
-        ret = row["return"] if tc.seeds == 1 else float(np.mean(row["return"]))
+        ret = row["return"] if tc.runs == 1 else float(np.mean(row["return"]))
         post = {
             "ret": f"{ret:.1f}",
             "maxE": f"{np.max(row['max_energy']):.2f}",
@@ -307,11 +310,12 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             print(f"stopping: --max_seconds {tc.max_seconds} reached at step {steps}")
             break
         if all_solved:
-            who = "every seed" if enough == tc.seeds else f"{enough} of {tc.seeds} seeds"
+            who = "every run" if enough == tc.runs else f"{enough} of {tc.runs} runs"
             print(f"stopping: {who} reached {tc.solve_rate:.0%} eval success (step {steps})")
             break
     bar.close()
-    plots.training_plots(run_dir, emax=float(resolve_tank(envs.spec(tc.env).tank, tank).e_max))
+    emax = max(float(trainer.tank_for(v).e_max) for v in tc.sweep_values or (None,))
+    plots.training_plots(run_dir, emax=emax)
     solved = [f"{x:.1f}s" if not np.isnan(x) else "not solved" for x in solved_at]
     print(
         f"run dir: {run_dir}  wall time {time.time() - t_start:.1f}s  "
@@ -329,11 +333,11 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     if args.obstacles:
         env["num_obstacles"] = args.obstacles
     train = {**saved["train"], "eval_envs": args.episodes}
-    seeds = train["seeds"]
-    if not 0 <= args.plot_seed < seeds:
-        raise SystemExit(f"nebjax: error: --plot_seed {args.plot_seed}: the run has {seeds} seeds")
     learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
     tc, lc = build_configs(train, learner, saved["tank"], env)
+    seeds = tc.runs  # every vmapped run: seeds x swept values
+    if not 0 <= args.plot_seed < seeds:
+        raise SystemExit(f"nebjax: error: --plot_seed {args.plot_seed}: the run has {seeds} runs")
 
     import jax
 
@@ -346,11 +350,13 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     step, state = checkpoint.restore(args.run_dir, trainer.init_runs())
     key = jax.random.PRNGKey(args.seed)
     keys = key if seeds == 1 else jax.random.split(key, seeds)
-    ev = jax.device_get(trainer.evaluate_fn()(state.agent.actor, keys))
+    ev = jax.device_get(trainer.evaluate_fn()(state.agent.actor, keys, state.sweep))
     out = {k: float(v) if seeds == 1 else [float(x) for x in v] for k, v in ev.items()}
     if seeds > 1:  # one value per seed, and their mean
         out.update({f"{k}/mean": float(np.mean(v)) for k, v in ev.items()})
     out.update(step=step, episodes=args.episodes, obstacles=args.obstacles, seeds=seeds)
+    if tc.sweep:
+        out["sweep"] = {tc.sweep_field: [float(v) for v in trainer.run_sweep_values()]}
     name = f"eval{'_obstacles' if args.obstacles else ''}.json"
     with open(os.path.join(args.run_dir, name + ".tmp"), "w") as f:
         json.dump(out, f, indent=2)
@@ -358,11 +364,13 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     actor = state.agent.actor
     if seeds > 1:
         actor = jax.tree.map(lambda x: x[args.plot_seed], actor)
+    sweep = None if state.sweep is None else float(np.atleast_1d(state.sweep)[args.plot_seed])
     plots.rollout_plot(
         trainer,
         actor,
         os.path.join(args.run_dir, name.replace(".json", "_rollout.png")),
         seed=args.seed,
+        sweep=sweep,
     )
     print(json.dumps(out, indent=2))
     return 0

@@ -3,9 +3,11 @@
 One *iteration* steps all ``num_envs`` envs once (``num_envs`` env steps), inserts the
 transitions into the replay buffer and takes ``updates_per_step`` gradient steps. A *chunk*
 of iterations is one jitted scan; the host runs only between chunks (logging, evaluation,
-checkpoints). ``--seeds N`` vmaps whole runs over a leading seed axis. On a device mesh the
-envs and the buffer are sharded along the ``data`` axis and the parameters replicated; XLA
-then averages the gradients over devices (the mesh is the only place devices appear).
+checkpoints). ``--seeds N`` vmaps whole runs over a leading run axis; ``--sweep k=5,15``
+adds one run per value of a tank field (``seeds`` each), the value traced, not compiled in.
+On a device mesh the envs and the buffer are sharded along the ``data`` axis and the
+parameters replicated; XLA then averages the gradients over devices (the mesh is the only
+place devices appear).
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
-from nebjax.wrapper import AutoResetWrapper
+from envs.registry import TANK_ALIASES, tank_fields
+from nebjax.wrapper import AutoResetWrapper, with_tank
 from train.ddpg import DDPG, AgentState, LearnerConfig
 from train.replay import ReplayBuffer, Transition, buffer_init, buffer_insert, buffer_sample
 
@@ -48,7 +51,9 @@ class TrainConfig:
     max_seconds: float = 0.0  # stop (checkpoint, plots) after the chunk that passes this; 0: off
     solve_rate: float = 0.9  # eval success rate that counts as solved (time-to-solve)
     stop_when_solved: bool = False  # stop once `solved_seeds` seeds have reached solve_rate
-    solved_seeds: int = 0  # with stop_when_solved: how many seeds must have solved; 0: all
+    solved_seeds: int = 0  # with stop_when_solved: how many runs must have solved; 0: all
+    # "FIELD=V1,V2,...": one vmapped run per value (x seeds) of a traced tank field, e.g. k=5,15
+    sweep: str = ""
 
     def __post_init__(self):
         if self.env not in envs.names():
@@ -61,9 +66,10 @@ class TrainConfig:
             raise ValueError(f"--solve_rate must be in (0, 1], got {self.solve_rate}")
         if self.stop_when_solved and not self.eval_every:
             raise ValueError("--stop_when_solved needs --eval_every > 0 (solved is an eval result)")
-        if not 0 <= self.solved_seeds <= self.seeds:
+        self.sweep_values  # noqa: B018 (parses and validates --sweep)
+        if not 0 <= self.solved_seeds <= self.runs:
             raise ValueError(
-                f"--solved_seeds must be in [0, --seeds={self.seeds}], got {self.solved_seeds}"
+                f"--solved_seeds must be in [0, {self.runs} runs], got {self.solved_seeds}"
             )
         for name in ("eval_every", "checkpoint_every", "episode_length", "max_seconds"):
             if getattr(self, name) < 0:
@@ -78,6 +84,37 @@ class TrainConfig:
                     f"--{name} ({getattr(self, name)}) must be a multiple of --log_every "
                     f"({self.log_every})"
                 )
+
+    @property
+    def sweep_field(self) -> str | None:
+        """The swept tank field (aliases such as ``k`` resolved), or None."""
+        if not self.sweep:
+            return None
+        name = self.sweep.split("=", 1)[0].strip().removeprefix("tank.")
+        return TANK_ALIASES.get(name, name)
+
+    @property
+    def sweep_values(self) -> tuple[float, ...]:
+        """The swept values, ``()`` without a sweep."""
+        if not self.sweep:
+            return ()
+        name, sep, values = self.sweep.partition("=")
+        fields = [f for f in tank_fields() if f not in ("feeding", "mode", "level_reference")]
+        if not sep or self.sweep_field not in fields:
+            raise ValueError(
+                f"--sweep must be FIELD=V1,V2,... with FIELD a numeric tank field or alias "
+                f"({fields + sorted(TANK_ALIASES)}), got {self.sweep!r}"
+            )
+        try:
+            out = tuple(float(v) for v in values.split(","))
+        except ValueError:
+            raise ValueError(f"--sweep {self.sweep!r}: values must be numbers") from None
+        return out
+
+    @property
+    def runs(self) -> int:
+        """Runs vmapped in one program: ``seeds`` per swept value (value-major)."""
+        return self.seeds * max(1, len(self.sweep_values))
 
     @property
     def iterations_per_chunk(self) -> int:
@@ -99,6 +136,7 @@ class LoopState:
     episode_return: jax.Array  # (num_envs,)
     rng: jax.Array
     iteration: jax.Array  # ()
+    sweep: jax.Array | None = None  # () this run's value of the swept tank field, if any
 
 
 STAT_KEYS = (
@@ -144,6 +182,10 @@ class Trainer:
             on_depletion="continue",
             **(env_overrides or {}),
         )
+        for value in config.sweep_values:  # concrete checks; the traced copies skip them
+            dataclasses.replace(self.neb_env.tank, **{config.sweep_field: value}).validate(
+                self.neb_env.num_actuators
+            )
         self.obs_size = self.neb_env.observation_size
         self.action_size = self.neb_env.action_size
         self.ddpg = DDPG(learner, self.obs_size, self.action_size)
@@ -163,10 +205,29 @@ class Trainer:
             )
 
     # ---- state -------------------------------------------------------------------------
-    def init(self, key: jax.Array) -> LoopState:
+    def envs_for(self, sweep: jax.Array | None):
+        """(training env, evaluation env) with this run's value of the swept tank field."""
+        if sweep is None:
+            return self.env, self.eval_env
+        values = {self.config.sweep_field: sweep}
+        return with_tank(self.env, **values), with_tank(self.eval_env, **values)
+
+    def tank_for(self, sweep: float | None = None):
+        """The training env's tank config, with a concrete swept value if given."""
+        if sweep is None:
+            return self.neb_env.tank
+        return dataclasses.replace(self.neb_env.tank, **{self.config.sweep_field: sweep})
+
+    def run_sweep_values(self) -> np.ndarray | None:
+        """Each run's swept value (value-major: ``seeds`` runs per value), or None."""
+        values = self.config.sweep_values
+        return np.repeat(np.asarray(values, np.float32), self.config.seeds) if values else None
+
+    def init(self, key: jax.Array, sweep: jax.Array | None = None) -> LoopState:
         k_agent, k_env, k_run = jax.random.split(key, 3)
         agent = self.ddpg.init(k_agent)
-        env_state = self.env.reset(jax.random.split(k_env, self.config.num_envs))
+        env = self.envs_for(sweep)[0]
+        env_state = env.reset(jax.random.split(k_env, self.config.num_envs))
         example = Transition(
             obs=jnp.zeros((self.obs_size,)),
             action=jnp.zeros((self.action_size,)),
@@ -182,23 +243,32 @@ class Trainer:
             episode_return=jnp.zeros((self.config.num_envs,)),
             rng=k_run,
             iteration=jnp.zeros((), jnp.int32),
+            sweep=sweep,
         )
 
     def init_runs(self) -> LoopState:
-        """One state per seed, stacked on a leading axis when ``seeds > 1``; sharded."""
+        """One state per run, stacked on a leading axis when there are several; sharded.
+
+        Run ``r`` starts from ``PRNGKey(seed + r % seeds)``: with a sweep, every value gets
+        the same seeds, so a value's run equals a plain run with that value and seed.
+        """
         c = self.config
-        if c.seeds == 1:
-            state = jax.jit(self.init)(jax.random.PRNGKey(c.seed))
+        sweep = self.run_sweep_values()
+        if c.runs == 1:
+            value = None if sweep is None else jnp.asarray(sweep[0])
+            state = jax.jit(self.init)(jax.random.PRNGKey(c.seed), value)
         else:
-            keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(c.seed, c.seed + c.seeds))
-            state = jax.jit(jax.vmap(self.init))(keys)
+            seeds = c.seed + np.arange(c.runs) % c.seeds
+            keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+            value = None if sweep is None else jnp.asarray(sweep)
+            state = jax.jit(jax.vmap(self.init))(keys, value)
         return self.shard(state)
 
     def shard(self, state: LoopState) -> LoopState:
         """Put env and buffer leaves on the mesh's ``data`` axis, the rest replicated."""
         if self.mesh is None:
             return state
-        batched = self.config.seeds > 1
+        batched = self.config.runs > 1
         sizes = {self.config.num_envs, self.learner.buffer_capacity}
 
         def place(x):
@@ -239,7 +309,7 @@ class Trainer:
         rng, k_act, k_upd = jax.random.split(ls.rng, 3)
         state = ls.env_state
         action, noise = self.explore(ls, state.obs, k_act)
-        nstate = self.env.step(state, action)
+        nstate = self.envs_for(ls.sweep)[0].step(state, action)
         truncated = nstate.info["truncation"]
         done = nstate.done
         terminated = done * (1.0 - truncated)
@@ -295,6 +365,7 @@ class Trainer:
                 episode_return=episode_return,
                 rng=rng,
                 iteration=ls.iteration + 1,
+                sweep=ls.sweep,
             ),
             stats,
         )
@@ -309,19 +380,19 @@ class Trainer:
         return ls, out
 
     def chunk_fn(self):
-        """The jitted chunk, vmapped over seeds when there are several."""
-        fn = self.chunk if self.config.seeds == 1 else jax.vmap(self.chunk)
+        """The jitted chunk, vmapped over runs when there are several."""
+        fn = self.chunk if self.config.runs == 1 else jax.vmap(self.chunk)
         return jax.jit(fn, donate_argnums=0)
 
     # ---- evaluation --------------------------------------------------------------------
-    def evaluate(self, actor_params: dict, key: jax.Array) -> dict:
+    def evaluate(self, actor_params: dict, key: jax.Array, sweep: jax.Array | None = None) -> dict:
         """Inference-mode rollouts without noise (Algorithm 3, decoupled arms keep simulating).
 
         Success (reacher): the end effector comes within 0.05 m of the target and then stays
         within 0.1 m of it on average until the episode ends.
         """
         n, length = self.config.eval_envs, self.episode_length
-        env = self.eval_env
+        env = self.envs_for(sweep)[1]
         state = jax.vmap(env.reset)(jax.random.split(key, n))
 
         def body(state, _):
@@ -353,7 +424,7 @@ class Trainer:
         }
 
     def evaluate_fn(self):
-        fn = self.evaluate if self.config.seeds == 1 else jax.vmap(self.evaluate)
+        fn = self.evaluate if self.config.runs == 1 else jax.vmap(self.evaluate)
         return jax.jit(fn)
 
 

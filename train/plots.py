@@ -47,12 +47,17 @@ def training_plots(run_dir: str, emax: float) -> None:
 
 
 def rollout_plot(
-    trainer, actor_params, path: str, seed: int = 0, length: int | None = None
+    trainer,
+    actor_params,
+    path: str,
+    seed: int = 0,
+    length: int | None = None,
+    sweep: float | None = None,
 ) -> None:
     """One inference episode: tank level, energy used so far and target distance vs time."""
     import jax
 
-    env = trainer.eval_env
+    env = trainer.envs_for(sweep)[1]  # a swept run: its own value of the tank field
     length = length or trainer.episode_length
     state = env.reset(jax.random.PRNGKey(seed))
     step = jax.jit(lambda s: env.step(s, trainer.ddpg.act(actor_params, s.obs)))
@@ -66,7 +71,7 @@ def rollout_plot(
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(t, level, label="tank level E (J)")
     ax.plot(t, used, label="energy used so far (J)")
-    ax.axhline(float(trainer.neb_env.tank.e_max), color="k", ls="--", label="Emax")
+    ax.axhline(float(trainer.tank_for(sweep).e_max), color="k", ls="--", label="Emax")
     ax2 = ax.twinx()
     ax2.plot(t, dist, color="tab:green", alpha=0.6, label="distance (m)")
     ax2.set_ylabel("distance to target (m)")
