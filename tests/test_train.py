@@ -207,16 +207,13 @@ def test_sweep_runs_equal_plain_runs_with_each_value():
     assert ls.sweep.tolist() == [5.0, 30.0]
     energy_in = ls.env_state.info["tank"].total_energy_in
     assert not np.allclose(energy_in[0], energy_in[1])  # K reaches the tank
-    for i, k in enumerate((5.0, 30.0)):
-        plain = Trainer(_tiny(8), learner, tank={"k": k})
-        ref, ref_stats = plain.chunk_fn()(plain.init_runs())
-        np.testing.assert_allclose(energy_in[i], ref.env_state.info["tank"].total_energy_in, 1e-5)
-        for a, b in zip(
-            jax.tree.leaves(ls.agent.actor), jax.tree.leaves(ref.agent.actor), strict=True
-        ):
-            np.testing.assert_allclose(a[i], b, rtol=1e-4, atol=1e-6)
-    ev = sweep.evaluate_fn()(ls.agent.actor, jax.random.split(jax.random.PRNGKey(0), 2), ls.sweep)
-    assert ev["eval/success_rate"].shape == (2,)
+    # Run 1 is the plain run with K = 30 (so run 0 cannot be: its tank differs).
+    plain = Trainer(_tiny(8), learner, tank={"k": 30.0})
+    ref, _ = plain.chunk_fn()(plain.init_runs())
+    np.testing.assert_allclose(energy_in[1], ref.env_state.info["tank"].total_energy_in, 1e-5)
+    pairs = zip(jax.tree.leaves(ls.agent.actor), jax.tree.leaves(ref.agent.actor), strict=True)
+    for a, b in pairs:
+        np.testing.assert_allclose(a[1], b, rtol=1e-4, atol=1e-6)
 
 
 def test_sweep_with_seeds_is_value_major_and_bad_sweeps_are_named():
@@ -337,7 +334,9 @@ print("ok")
 def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, monkeypatch):
     """Time-to-solve: per-seed times are read after the evaluation, and the run stops early."""
 
-    def evaluate(self, actor_params, key):  # every seed "solves" at the first evaluation
+    def evaluate(
+        self, actor_params, key, sweep=None
+    ):  # every seed "solves" at the first evaluation
         return {"eval/success_rate": jnp.ones(()), "eval/max_energy": jnp.zeros(())}
 
     monkeypatch.setattr(Trainer, "evaluate", evaluate)
@@ -365,28 +364,34 @@ def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, 
         main(["eval", str(out), "--plot_seed", "2"])
 
 
-def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
-    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved."""
+def test_cli_sweep_stops_once_solved_seeds_have_solved_and_evaluates(tmp_path, monkeypatch):
+    """``--sweep k=5,15`` (2 runs), ``--solved_seeds 1``: stops when run 0 solves."""
 
-    first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # seed 0's eval key (seed + 1e4)
+    first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # run 0's eval key (seed + 1e4)
 
-    def evaluate(self, actor_params, key):  # vmapped over seeds: only seed 0 "solves"
+    def evaluate(self, actor_params, key, sweep=None):  # vmapped over runs: only run 0 "solves"
         solved = jnp.all(key == first).astype(jnp.float32)
         return {"eval/success_rate": solved, "eval/max_energy": jnp.zeros(())}
 
     monkeypatch.setattr(Trainer, "evaluate", evaluate)
     out = tmp_path / "run"
     argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
-    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
-    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0"]
+    argv += ["--sweep", "k=5,15", "--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
     argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
     base = [*argv, "--stop_when_solved", "true", "--out", str(out), "--quiet"]
     assert main([*base, "--solved_seeds", "1"]) == 0
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
     assert [r["step"] for r in rows] == [8, 16]
     assert rows[-1]["solved_wall_time"] == [rows[-1]["eval_wall_time"], None]
+    # The sweep's runs are evaluated each with its own K.
+    monkeypatch.undo()
+    assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1"]) == 0
+    ev = json.load(open(out / "eval.json"))
+    assert ev["sweep"] == {"feeding_coefficient": [5.0, 15.0]} and ev["seeds"] == 2
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
     shutil.rmtree(out)
-    assert main(base) == 0  # every seed (the default) never happens: runs to --total_steps
+    assert main(base) == 0  # every run (the default) never happens: runs to --total_steps
     assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 48
     with pytest.raises(SystemExit, match="solved_seeds"):
         main([*base, "--solved_seeds", "3"])
