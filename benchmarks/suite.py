@@ -220,8 +220,9 @@ def main(argv=None) -> int:
     )
     running = None
     if overlap:
-        # The GPU is the time-to-solve run's alone while it trains; meanwhile the host traces
-        # and compiles the other sections' programs (CPU work), which are timed after it ends.
+        # No other measurement uses the GPU while the time-to-solve run trains; meanwhile the
+        # host traces and compiles the other sections' programs (CPU work, apart from XLA's
+        # short autotuning runs), which are timed after it ends.
         cap = args.solve_seconds or solve_prof["max_seconds"]
         print(f"time-to-solve: {solve_prof['seeds']} seeds, cap {cap:.0f} s", flush=True)
         running = solve.start(
@@ -257,7 +258,8 @@ def main(argv=None) -> int:
         solved = solve.finish(running)
         solved["overlapped_with"] = (
             "tracing and compiling the throughput and training programs on the host CPU, "
-            "after this run's first chunk; nothing else ran on the device"
+            "after this run's first chunk (XLA's compile-time autotuning may run short "
+            "kernels on the device; no other measurement ran)"
         )
         result["section_seconds"]["solve"] = solved["command_wall_seconds"]
         save("solve", solved)
