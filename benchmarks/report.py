@@ -57,11 +57,16 @@ def device_section(path: str, r: dict) -> list[str]:
         f"jax {v['jax']}, mujoco-mjx {v['mujoco-mjx']}, brax {v['brax']}; env `{r['env']}`; "
         f"suite profile `{r['profile']}`; started {r['started']}.",
         "",
-        "Env throughput (env-steps/s, random actions, median of "
-        f"{_repeats(r)} timed runs after compile and warm-up):",
-        "",
     ]
     rows = r.get("throughput", [])
+    if not rows:
+        lines += ["Env throughput: not measured on this device.", ""]
+    else:
+        lines += [
+            "Env throughput (env-steps/s, random actions, median of "
+            f"{_repeats(r)} timed runs after compile and warm-up):",
+            "",
+        ]
     # The training env (time limit + auto-reset) is a later variant: shown where measured.
     reset = any("neb_training" in row for row in rows)
     names = ["engine", "task", "neb", "neb_augmented"] + (["neb_training"] if reset else [])
@@ -70,7 +75,7 @@ def device_section(path: str, r: dict) -> list[str]:
     header += " NEB / task | NEB+aug / task | NEB / engine |"
     header += " auto-reset / NEB+aug |" if reset else ""
     header += " compile s (NEB+aug) | program MiB (NEB+aug) |"
-    lines += [header, "|" + "---:|" * (header.count("|") - 1)]
+    lines += [header, "|" + "---:|" * (header.count("|") - 1)] if rows else []
     for row in rows:
         aug = row.get("neb_augmented", {})
         mib = aug.get("program_bytes")
