@@ -47,9 +47,10 @@ def test_time_to_solve_runs_while_the_other_programs_compile(tmp_path, monkeypat
     tiny += ["--learner.buffer_capacity", "64", "--learner.actor_hidden", "8"]
     tiny += ["--learner.critic_hidden", "8"]
     prof = dict(suite.PROFILES["smoke"], variants=("neb_augmented",))
+    # The cap is far above the tiny run's length: it always ends at --total_steps.
     prof["solve"] = {
         "seeds": 3,
-        "max_seconds": 60,
+        "max_seconds": 3600,
         "overlap": True,
         "eval_every": 16,
         "extra": tiny,

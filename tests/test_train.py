@@ -331,19 +331,20 @@ print("ok")
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-3000:]
 
 
-def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, monkeypatch):
-    """Time-to-solve: per-seed times are read after the evaluation, and the run stops early."""
+def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, monkeypatch):
+    """Time-to-solve: per-run times are read after the evaluation, and the run stops early.
 
-    def evaluate(
-        self, actor_params, key, sweep=None
-    ):  # every seed "solves" at the first evaluation
+    The two runs are a ``--sweep k=5,15``: ``nebjax eval`` evaluates each with its own K.
+    """
+
+    def evaluate(self, actor_params, key, sweep=None):  # every run "solves" at once
         return {"eval/success_rate": jnp.ones(()), "eval/max_energy": jnp.zeros(())}
 
     monkeypatch.setattr(Trainer, "evaluate", evaluate)
     out = tmp_path / "run"
     argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
-    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
-    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0"]
+    argv += ["--sweep", "k=5,15", "--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
     argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
     argv += ["--stop_when_solved", "true", "--out", str(out), "--quiet"]
     assert main(argv) == 0
@@ -357,6 +358,7 @@ def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, 
     assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1"]) == 0
     ev = json.load(open(out / "eval.json"))
     assert ev["seeds"] == 2 and len(ev["eval/success_rate"]) == 2
+    assert ev["sweep"] == {"feeding_coefficient": [5.0, 15.0]}
     assert ev["eval/max_energy/mean"] == pytest.approx(np.mean(ev["eval/max_energy"]))
     assert max(ev["eval/max_energy"]) <= 10.0  # Emax of the reacher's tank
     assert (out / "eval_rollout.png").exists()
@@ -364,34 +366,28 @@ def test_cli_stops_once_every_seed_is_solved_then_evaluates_each_seed(tmp_path, 
         main(["eval", str(out), "--plot_seed", "2"])
 
 
-def test_cli_sweep_stops_once_solved_seeds_have_solved_and_evaluates(tmp_path, monkeypatch):
-    """``--sweep k=5,15`` (2 runs), ``--solved_seeds 1``: stops when run 0 solves."""
+def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
+    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved."""
 
-    first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # run 0's eval key (seed + 1e4)
+    first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # seed 0's eval key (seed + 1e4)
 
-    def evaluate(self, actor_params, key, sweep=None):  # vmapped over runs: only run 0 "solves"
+    def evaluate(self, actor_params, key, sweep=None):  # vmapped: only seed 0 "solves"
         solved = jnp.all(key == first).astype(jnp.float32)
         return {"eval/success_rate": solved, "eval/max_energy": jnp.zeros(())}
 
     monkeypatch.setattr(Trainer, "evaluate", evaluate)
     out = tmp_path / "run"
     argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
-    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0"]
-    argv += ["--sweep", "k=5,15", "--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
+    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
     argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
     base = [*argv, "--stop_when_solved", "true", "--out", str(out), "--quiet"]
     assert main([*base, "--solved_seeds", "1"]) == 0
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
     assert [r["step"] for r in rows] == [8, 16]
     assert rows[-1]["solved_wall_time"] == [rows[-1]["eval_wall_time"], None]
-    # The sweep's runs are evaluated each with its own K.
-    monkeypatch.undo()
-    assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1"]) == 0
-    ev = json.load(open(out / "eval.json"))
-    assert ev["sweep"] == {"feeding_coefficient": [5.0, 15.0]} and ev["seeds"] == 2
-    monkeypatch.setattr(Trainer, "evaluate", evaluate)
     shutil.rmtree(out)
-    assert main(base) == 0  # every run (the default) never happens: runs to --total_steps
+    assert main(base) == 0  # every seed (the default) never happens: runs to --total_steps
     assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 48
     with pytest.raises(SystemExit, match="solved_seeds"):
         main([*base, "--solved_seeds", "3"])
