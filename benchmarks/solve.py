@@ -92,6 +92,7 @@ def finish(run: dict) -> dict:
     wall = time.time() - run["t0"]
     run["log"].seek(0)
     output = run["log"].read()
+    run["log"].close()
     os.makedirs(keep, exist_ok=True)
     for name in os.listdir(run_dir):
         if name.endswith((".json", ".jsonl", ".csv", ".png")):
