@@ -132,11 +132,6 @@ def _shown(cmd: list[str]) -> str:
     return " ".join(["nebjax", *args[:i], *args[i + 2 :]])
 
 
-def run(out_dir: str, env: str = "reacher2d", seeds: int = 3, **kwargs) -> dict:
-    """:func:`start` then :func:`finish`: the time-to-solve run, alone on the device."""
-    return finish(start(out_dir, env, seeds, **kwargs))
-
-
 def summarize(rows, seeds, rate, num_envs, eval_every, eval_episodes) -> dict:
     """Per-seed time and env steps to ``rate`` success, from a run's ``metrics.jsonl`` rows."""
     evals = [r for r in rows if "eval/success_rate" in r]

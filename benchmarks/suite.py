@@ -122,6 +122,38 @@ def summarize(result: dict) -> dict:
     return out
 
 
+def start_solve(out: str, env: str, solve_prof: dict, cap: float) -> dict:
+    """Launch the profile's time-to-solve run (:func:`benchmarks.solve.start`)."""
+    return solve.start(
+        out,
+        env,
+        solve_prof["seeds"],
+        solve_prof.get("eval_every", 1_024_000),
+        cap,
+        tuple(solve_prof.get("extra", ())),
+    )
+
+
+def cpu_solve_estimate(result: dict, profile: str) -> dict:
+    """The ``solve`` section of a profile that does not run it: an estimate from the
+    recipe-setting training rate measured in this run."""
+    rate = next(
+        (
+            r["env_steps_per_second"]
+            for r in result.get("training", [])
+            if (r["num_envs"], r["updates_per_step"], r["batch_size"]) == (1024, 16, 512)
+            and "env_steps_per_second" in r
+        ),
+        None,
+    )
+    return {
+        "skipped": f"not run in the {profile!r} profile",
+        "estimated_hours_per_seed": RECIPE_STEPS_TO_SOLVE / rate / 3600 if rate else None,
+        "estimate_from": f"{RECIPE_STEPS_TO_SOLVE} env steps at the measured "
+        "recipe-setting training rate (1024 envs, 16 x 512)",
+    }
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="nebjax bench", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="folder for <device>.json and the plot")
@@ -225,14 +257,7 @@ def main(argv=None) -> int:
         # short autotuning runs), which are timed after it ends.
         cap = args.solve_seconds or solve_prof["max_seconds"]
         print(f"time-to-solve: {solve_prof['seeds']} seeds, cap {cap:.0f} s", flush=True)
-        running = solve.start(
-            args.out,
-            args.env,
-            solve_prof["seeds"],
-            solve_prof.get("eval_every", 1_024_000),
-            cap,
-            tuple(solve_prof.get("extra", ())),
-        )
+        running = start_solve(args.out, args.env, solve_prof, cap)
         first = solve.wait_first_chunk(running)  # its own compile runs with the host idle
         print(f"time-to-solve: first chunk after {first:.0f} s; compiling the rest", flush=True)
     plans = {}
@@ -283,27 +308,7 @@ def main(argv=None) -> int:
     if "solve" in sections and not overlap:
         with timed("solve"):
             if prof["solve"] is None:
-                rate = next(
-                    (
-                        r["env_steps_per_second"]
-                        for r in result.get("training", [])
-                        if (r["num_envs"], r["updates_per_step"], r["batch_size"])
-                        == (1024, 16, 512)
-                        and "env_steps_per_second" in r
-                    ),
-                    None,
-                )
-                save(
-                    "solve",
-                    {
-                        "skipped": f"not run in the {args.profile!r} profile",
-                        "estimated_hours_per_seed": (
-                            RECIPE_STEPS_TO_SOLVE / rate / 3600 if rate else None
-                        ),
-                        "estimate_from": f"{RECIPE_STEPS_TO_SOLVE} env steps at the measured "
-                        "recipe-setting training rate (1024 envs, 16 x 512)",
-                    },
-                )
+                save("solve", cpu_solve_estimate(result, args.profile))
             else:
                 left = args.budget_seconds - (time.time() - t_start)
                 cap = min(args.solve_seconds or prof["solve"]["max_seconds"], left - 20)
@@ -314,8 +319,7 @@ def main(argv=None) -> int:
                         f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s",
                         flush=True,
                     )
-                    seeds = prof["solve"]["seeds"]
-                    save("solve", solve.run(args.out, args.env, seeds, max_seconds=cap))
+                    save("solve", solve.finish(start_solve(args.out, args.env, prof["solve"], cap)))
                     print(f"time-to-solve: {result['solve'].get('per_seed')}", flush=True)
     save()
     if result.get("throughput"):
