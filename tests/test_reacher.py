@@ -290,16 +290,17 @@ def test_obstacle_drains_the_tank_without_energy_in():
         on_depletion="continue",
         tank={"k": 15.0, "e0": 9.0},
     )
-    state = env.reset(jax.random.PRNGKey(0))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))  # eager MJX reset is slower
     data = state.pipeline_state
     # A box just ahead of link 1 in its direction of rotation; target behind the arm.
     state = state.replace(
         pipeline_state=data.replace(mocap_pos=jnp.array([[0.5, 0.25, 0.2]])),
         info={
             **state.info,
-            "target_radius": jnp.asarray(1.0),
-            "target_omega": jnp.asarray(0.0),
-            "target_phase": jnp.asarray(math.pi / 2),
+            # float32, not weakly typed: the step's outputs are, so no retrace.
+            "target_radius": jnp.float32(1.0),
+            "target_omega": jnp.float32(0.0),
+            "target_phase": jnp.float32(math.pi / 2),
         },
     )
     step = jax.jit(env.step)
@@ -311,9 +312,9 @@ def test_obstacle_drains_the_tank_without_energy_in():
     assert max(q1) < 0.35  # blocked by the box (free, it would pass pi/2)
     assert levels[-1] < 9.0 - 10 * 0.5  # braking cost drains it
     free = envs.make("reacher2d", mode="inference", on_depletion="continue")
-    s = free.reset(jax.random.PRNGKey(0))
+    s, free_step = jax.jit(free.reset)(jax.random.PRNGKey(0)), jax.jit(free.step)
     for _ in range(30):
-        s = jax.jit(free.step)(s, jnp.array([1.0, 0.0]))
+        s = free_step(s, jnp.array([1.0, 0.0]))
     assert float(s.pipeline_state.qpos[0]) > 1.0
 
 
