@@ -27,6 +27,9 @@ def rate(x: float | None) -> str:
     return f"{x:.3g}"
 
 
+SECTIONS = ("throughput", "training", "solve", "peers")  # the suite's, in its order
+
+
 def ratio(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}" if x < 10 else f"{x:,.0f}"
 
@@ -58,6 +61,7 @@ def device_section(path: str, r: dict) -> list[str]:
         f"suite profile `{r['profile']}`; started {r['started']}.",
         "",
     ]
+    lines += provenance_lines(r)
     rows = r.get("throughput", [])
     if not rows:
         lines += ["Env throughput: not measured on this device.", ""]
@@ -141,7 +145,7 @@ def device_section(path: str, r: dict) -> list[str]:
             "compiled program).",
         ]
     lines += ["", *solve_lines(r.get("solve"))]
-    lines += peer_lines(r.get("peers", {}), s)
+    lines += peer_lines(r.get("peers", {}), s, one_run=len(r.get("commands", [])) < 2)
     lines += suite_lines(r)
     png = path.replace(".json", "-throughput.png")
     if os.path.exists(os.path.join(ROOT, png)):
@@ -159,15 +163,20 @@ def suite_lines(r: dict) -> list[str]:
         return []
     commands = len(r.get("commands", [])) or 1
     parts = ", ".join(f"{k.replace('_', ' ')} {v:.0f} s" for k, v in phases.items())
-    line = (
-        f"Suite wall-clock: {r['elapsed_seconds']:.0f} s in {commands} command"
-        f"{'s' if commands > 1 else ''} ({parts})"
-    )
+    if commands == 1:
+        line = f"Suite wall-clock: {r['elapsed_seconds']:.0f} s in one command ({parts})"
+    else:  # earlier commands of an --update chain may predate per-phase records
+        line = (
+            f"Suite wall-clock: {r['elapsed_seconds']:.0f} s over {commands} commands "
+            f"(phases on record: {parts})"
+        )
     target = SUITE_TARGET_SECONDS.get(r.get("profile"))
     if target:
         met = commands == 1 and r["elapsed_seconds"] <= target
         line += f"; target one command under {target / 60:.0f} min: "
         line += "met" if met else "**missed**"
+        if commands > 1:
+            line += " (the file was not written by one command)"
     return ["", line + "."]
 
 
@@ -239,10 +248,30 @@ def solve_lines(sv: dict | None) -> list[str]:
     return [" ".join(lines)]
 
 
-def peer_lines(p: dict, s: dict) -> list[str]:
+def provenance_lines(r: dict) -> list[str]:
+    """Which command measured each section, for a file built by several (``--update``)."""
+    commands = r.get("commands", [])
+    if len(commands) < 2:
+        return []
+    last = {}
+    for i, c in enumerate(commands, 1):
+        sections = c["sections"]
+        for name in SECTIONS if sections == "all" else sections:
+            last[name] = i
+    parts = [f"{name} by command {last[name]}" for name in SECTIONS if name in last and r.get(name)]
+    return [
+        f"Written by {len(commands)} commands on this device type ({', '.join(parts)}; "
+        "the commands are listed in the file): ratios between sections compare separate "
+        "runs.",
+        "",
+    ]
+
+
+def peer_lines(p: dict, s: dict, one_run: bool = True) -> list[str]:
     if not p:
         return []
-    lines = ["", "Peers on the same machine, same run:", ""]
+    head = "Peers on the same machine, same run:" if one_run else "Peers on the same machine:"
+    lines = ["", head, ""]
     lines += ["| peer | env-steps/s | nebjax / peer |", "|---|---:|---|"]
     ratios = {
         "mujoco_c": f"{ratio(s.get('neb_best_over_mujoco_c'))} (best NEB+aug env throughput)",

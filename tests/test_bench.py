@@ -115,6 +115,21 @@ def test_report_says_plainly_when_the_overhead_target_is_missed():
     assert "**missed**" not in met and "met" in met
 
 
+def test_suite_time_is_met_only_by_one_command_under_the_target():
+    def line(seconds, commands):
+        r = {"profile": "gpu", "elapsed_seconds": seconds, "section_seconds": {"solve": 1.0}}
+        r["commands"] = [{"command": "c", "sections": "all"}] * commands
+        return "".join(report.suite_lines(r))
+
+    assert line(500, 1).endswith("min: met.")
+    assert "**missed**" in line(600, 1)
+    assert "**missed**" in line(100, 2) and "not written by one command" in line(100, 2)
+    r = _result(0.99)
+    assert "Written by" not in "\n".join(report.device_section("x.json", r))
+    r["commands"] = [{"command": "a", "sections": "all"}, {"command": "b", "sections": ["solve"]}]
+    assert "(throughput by command 1;" in "\n".join(report.device_section("x.json", r))
+
+
 def test_report_update_replaces_only_between_markers(tmp_path):
     folder = tmp_path / "results"
     folder.mkdir()
