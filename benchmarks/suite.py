@@ -31,8 +31,9 @@ from benchmarks.training import Setting
 PROFILES = {
     "gpu": {
         "num_envs": [1, 64, 1024, 4096, 16384, 65536],
-        # Fewer steps where one run already takes seconds (latency-bound small sizes, 65536).
-        "steps": {1: 25, 64: 50, 1024: 100, 4096: 100, 16384: 100, 65536: 50},
+        # Runs of about 0.2-0.9 s on an H100: twice these steps gave runs of 1.2-1.8 s whose
+        # 3 repeats agreed within 1% at >= 64 envs, and 143 s of timing for 30 programs.
+        "steps": {1: 25, 64: 50, 1024: 50, 4096: 50, 16384: 50, 65536: 25},
         "repeats": 3,
         "compile_workers": 8,
         "variants": throughput.VARIANTS,
