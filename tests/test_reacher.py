@@ -297,7 +297,7 @@ def test_obstacle_drains_the_tank_without_energy_in():
         pipeline_state=data.replace(mocap_pos=jnp.array([[0.5, 0.25, 0.2]])),
         info={
             **state.info,
-            # float32, not weakly typed: the step's outputs are, so no retrace.
+            # float32 as the step returns them: weakly typed inputs would retrace it once.
             "target_radius": jnp.float32(1.0),
             "target_omega": jnp.float32(0.0),
             "target_phase": jnp.float32(math.pi / 2),
