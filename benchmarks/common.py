@@ -10,6 +10,9 @@ import statistics
 import time
 from collections.abc import Callable
 
+# The suite's sections, in the order a full run records them.
+SECTIONS = ("throughput", "training", "solve", "peers")
+
 PACKAGES = (
     "jax",
     "jaxlib",

@@ -25,7 +25,7 @@ import sys
 import time
 
 from benchmarks import peers, solve, throughput, training
-from benchmarks.common import device_info, versions, write_json
+from benchmarks.common import SECTIONS, device_info, versions, write_json
 from benchmarks.training import Setting
 
 PROFILES = {
@@ -162,8 +162,8 @@ def main(argv=None) -> int:
     p.add_argument("--env", default="reacher2d")
     p.add_argument(
         "--sections",
-        default="throughput,training,solve,peers",
-        help="comma-separated subset of throughput,training,solve,peers",
+        default=",".join(SECTIONS),
+        help=f"comma-separated subset of {','.join(SECTIONS)}",
     )
     p.add_argument(
         "--budget_seconds",
@@ -184,9 +184,8 @@ def main(argv=None) -> int:
     )
     args = p.parse_args(argv)
     sections = args.sections.split(",")
-    known = ("throughput", "training", "solve", "peers")
-    if bad := [s for s in sections if s not in known]:
-        p.error(f"--sections: unknown {bad}; known: {list(known)}")
+    if bad := [s for s in sections if s not in SECTIONS]:
+        p.error(f"--sections: unknown {bad}; known: {list(SECTIONS)}")
     t_start = time.time()
     # Grow device memory on demand: the time-to-solve subprocess needs its share of the device.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
