@@ -5,8 +5,9 @@
 run cut short keeps what it measured, then ``DIR/<device>-throughput.png``. Profiles:
 
 - ``gpu``: 1 to 65536 envs and four training settings (programs compiled 8 at a time), peers
-  that are installed, and time-to-solve of 3 vmapped seeds within what is left of
-  ``--budget_seconds`` (``benchmarks/gpu_suite.sh`` runs it as a second command instead).
+  that are installed, and time-to-solve of 3 vmapped seeds (capped at ``--solve_seconds``).
+  Time-to-solve trains first, alone on the device, while the host compiles the other
+  programs; with ``--no_overlap`` it runs last, within what is left of ``--budget_seconds``.
 - ``cpu``: 1 to 4096 envs, three training settings, peers; time-to-solve is not run, the file
   records an estimate from the measured training rate instead.
 - ``smoke``: tiny sizes, every section's code path in about a minute (the tests run it).
