@@ -80,16 +80,26 @@ def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[flo
     return statistics.median(times), times
 
 
-def compile_concurrently(lowerers: dict, workers: int) -> dict:
-    """``{key: lower}`` -> ``{key: (value, compiled or the exception, lower_s, compile_s)}``.
+def compile_concurrently(lowerers: dict, workers: int = 1, pool=None) -> dict:
+    """``{key: lower}`` -> ``{key: result}``; ``result()`` gives ``(value, compiled or the
+    exception, lower_s, compile_s)``.
 
     Each ``lower()`` returns ``(value, lowered)``. The calls run here, one after the other
-    (tracing holds the GIL), and each program's compile starts in a pool of ``workers`` threads
-    as soon as it is traced (XLA compiles without the GIL), so tracing the next program overlaps
-    compiling the earlier ones. ``compile_s`` is a program's own compile call under that
-    concurrency; an exception (e.g. out of memory) is returned in place of its program.
+    (tracing holds the GIL), and each program's compile starts in a thread pool as soon as it is
+    traced (XLA compiles without the GIL), so tracing the next program overlaps compiling the
+    earlier ones. Without ``pool`` the pool is this call's own, of ``workers`` threads, and every
+    compile has finished when it returns. With ``pool`` (an executor several callers share, so
+    that one caller's programs are traced while another's compile) it returns once everything
+    is traced; ``result()`` waits for that program, and leaving the pool's ``with`` block waits
+    for all. ``compile_s`` is a program's own compile call under that concurrency; an exception
+    (e.g. out of memory) is returned in place of its program.
     """
-    from concurrent.futures import ThreadPoolExecutor
+    if pool is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(workers) as own:
+            pending = compile_concurrently(lowerers, workers, own)
+        return {key: _done(*result()) for key, result in pending.items()}
 
     def compile_one(lowered):
         t0 = time.perf_counter()
@@ -99,21 +109,31 @@ def compile_concurrently(lowerers: dict, workers: int) -> dict:
             program = e
         return program, time.perf_counter() - t0
 
-    done, futures = {}, {}
-    with ThreadPoolExecutor(workers) as pool:
-        for key, lower in lowerers.items():
-            t0 = time.perf_counter()
-            try:
-                value, lowered = lower()
-            except Exception as e:
-                done[key] = (None, e, time.perf_counter() - t0, 0.0)
-                continue
-            futures[key] = (value, time.perf_counter() - t0, pool.submit(compile_one, lowered))
-            del lowered
-        for key, (value, lower_s, future) in futures.items():
-            program, compile_s = future.result()
-            done[key] = (value, program, lower_s, compile_s)
-    return {key: done[key] for key in lowerers}
+    pending = {}
+    for key, lower in lowerers.items():
+        t0 = time.perf_counter()
+        try:
+            value, lowered = lower()
+        except Exception as e:
+            pending[key] = _done(None, e, time.perf_counter() - t0, 0.0)
+            continue
+        lower_s = time.perf_counter() - t0
+        future = pool.submit(compile_one, lowered)
+        del lowered
+        pending[key] = _compiled(value, lower_s, future)
+    return pending
+
+
+def _done(*result):
+    return lambda: result
+
+
+def _compiled(value, lower_s, future):
+    def result():
+        program, compile_s = future.result()
+        return value, program, lower_s, compile_s
+
+    return result
 
 
 def program_bytes(compiled) -> int | None:

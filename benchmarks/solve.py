@@ -20,6 +20,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 from benchmarks.common import write_json
@@ -32,8 +33,10 @@ def start(
     eval_every: int = 1_024_000,
     max_seconds: float = 300.0,
     extra: tuple[str, ...] = (),
+    prefix: str = "",
 ) -> dict:
-    """Launch the ``nebjax train`` subprocess; :func:`finish` waits for it and reads its logs."""
+    """Launch the ``nebjax train`` subprocess; :func:`finish` waits for it and copies its logs
+    to ``out_dir/<prefix>solve-<env>``."""
     # The run (its checkpoints are large) goes to a scratch folder; its logs are copied out.
     run_dir = tempfile.mkdtemp(prefix=f"nebjax-solve-{env}-")
     cmd = [
@@ -64,13 +67,23 @@ def start(
     log = tempfile.TemporaryFile("w+")
     t0 = time.time()
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True)
+    ended = {}
+
+    def watch():  # the exit time, even when :func:`finish` is called long after it
+        proc.wait()
+        ended["t"] = time.time()
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
     return {
         "proc": proc,
+        "watcher": watcher,
+        "ended": ended,
         "log": log,
         "t0": t0,
         "cmd": cmd,
         "run_dir": run_dir,
-        "keep": os.path.join(out_dir, f"solve-{env}"),
+        "keep": os.path.join(out_dir, f"{prefix}solve-{env}"),
         "seeds": seeds,
         "eval_every": eval_every,
         "max_seconds": max_seconds,
@@ -89,7 +102,8 @@ def finish(run: dict) -> dict:
     """Wait for the subprocess, copy its logs next to the result file and summarise them."""
     proc, run_dir, keep, seeds = run["proc"], run["run_dir"], run["keep"], run["seeds"]
     proc.wait()
-    wall = time.time() - run["t0"]
+    run["watcher"].join()
+    wall = run["ended"]["t"] - run["t0"]  # to the process's exit, not to this call
     run["log"].seek(0)
     output = run["log"].read()
     run["log"].close()
@@ -106,6 +120,7 @@ def finish(run: dict) -> dict:
         "max_seconds": run["max_seconds"],
         "returncode": proc.returncode,
         "command_wall_seconds": wall,
+        "logs": f"{os.path.basename(keep)}/ (next to the result file)",
     }
     if proc.returncode != 0:
         result["error"] = output[-2000:]

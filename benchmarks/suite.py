@@ -24,6 +24,7 @@ import json
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from benchmarks import peers, solve, throughput, training
 from benchmarks.common import SECTIONS, device_info, versions, write_json
@@ -124,8 +125,9 @@ def summarize(result: dict) -> dict:
     return out
 
 
-def start_solve(out: str, env: str, solve_prof: dict, cap: float) -> dict:
-    """Launch the profile's time-to-solve run (:func:`benchmarks.solve.start`)."""
+def start_solve(out: str, env: str, solve_prof: dict, cap: float, slug: str) -> dict:
+    """Launch the profile's time-to-solve run (:func:`benchmarks.solve.start`); its logs go to
+    ``out/<slug>-solve-<env>``, next to ``<slug>.json``."""
     return solve.start(
         out,
         env,
@@ -133,6 +135,7 @@ def start_solve(out: str, env: str, solve_prof: dict, cap: float) -> dict:
         solve_prof.get("eval_every", 1_024_000),
         cap,
         tuple(solve_prof.get("extra", ())),
+        f"{slug}-",
     )
 
 
@@ -258,16 +261,18 @@ def main(argv=None) -> int:
         # short autotuning runs), which are timed after it ends.
         cap = args.solve_seconds or solve_prof["max_seconds"]
         print(f"time-to-solve: {solve_prof['seeds']} seeds, cap {cap:.0f} s", flush=True)
-        running = start_solve(args.out, args.env, solve_prof, cap)
+        running = start_solve(args.out, args.env, solve_prof, cap, info["slug"])
         first = solve.wait_first_chunk(running)  # its own compile runs with the host idle
         print(f"time-to-solve: first chunk after {first:.0f} s; compiling the rest", flush=True)
     plans = {}
     try:
-        with timed("compile_ahead" if workers > 1 else "build"):
-            if "throughput" in sections:
-                plans["throughput"] = throughput.build(
-                    args.env, prof["num_envs"], prof["steps"], tuple(prof["variants"]), workers
-                )
+        # One pool for both sections, so the throughput programs are traced while the training
+        # programs (traced first: they take longest to compile) compile; leaving the block
+        # waits until every program has compiled.
+        with (
+            timed("compile_ahead" if workers > 1 else "build"),
+            ThreadPoolExecutor(workers) as pool,
+        ):
             if "training" in sections:
                 plans["training"] = training.build(
                     args.env,
@@ -275,7 +280,19 @@ def main(argv=None) -> int:
                     prof["training_iterations"],
                     prof.get("buffer", 1_000_000),
                     workers,
+                    pool,
                 )
+            if "throughput" in sections:
+                plans["throughput"] = throughput.build(
+                    args.env,
+                    prof["num_envs"],
+                    prof["steps"],
+                    tuple(prof["variants"]),
+                    workers,
+                    pool,
+                )
+        if workers > 1:
+            print("compiled every program ahead of timing", flush=True)
     except BaseException:
         if running:  # do not leave the training subprocess behind
             running["proc"].kill()
@@ -320,7 +337,12 @@ def main(argv=None) -> int:
                         f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s",
                         flush=True,
                     )
-                    save("solve", solve.finish(start_solve(args.out, args.env, prof["solve"], cap)))
+                    save(
+                        "solve",
+                        solve.finish(
+                            start_solve(args.out, args.env, prof["solve"], cap, info["slug"])
+                        ),
+                    )
                     print(f"time-to-solve: {result['solve'].get('per_seed')}", flush=True)
     save()
     if result.get("throughput"):

@@ -132,16 +132,17 @@ def build(
     steps: int | dict[int, int],
     names: tuple[str, ...] = VARIANTS,
     compile_workers: int = 1,
+    pool=None,
 ) -> dict:
     """Every (size, variant) program of the section, compiled ahead of timing when
-    ``compile_workers > 1``: traced one after the other and compiled that many at a time in
-    threads while the next ones are traced (XLA compiles without the GIL). Each program's
-    ``compile_seconds`` is then its own trace + compile time under that concurrency. With one
-    worker nothing is compiled here: :func:`time_built` compiles each program just before
-    timing it."""
+    ``compile_workers > 1``: traced one after the other, largest size first, and compiled that
+    many at a time in threads while the next ones are traced (XLA compiles without the GIL;
+    :func:`benchmarks.common.compile_concurrently`, in ``pool`` when one is given). Each
+    program's ``compile_seconds`` is then its own trace + compile time under that concurrency.
+    With one worker nothing is compiled here: :func:`time_built` compiles each program just
+    before timing it."""
     table, action_size = variants(env)
     key = jax.random.PRNGKey(0)
-    jobs = [(n, v) for n in num_envs for v in names]
 
     def n_steps(n):
         return steps[n] if isinstance(steps, dict) else steps
@@ -153,12 +154,14 @@ def build(
             run = rollout_fn(*table[v], action_size, n, n_steps(n))
             return None, jax.jit(run).lower(key)
 
+        # Largest first: the small programs compile fastest, so the last compile ends soonest.
+        jobs = [(n, v) for n in sorted(num_envs, reverse=True) for v in names]
         lowerers = {job: functools.partial(lower, *job) for job in jobs}
-        for job, (_, compiled, lower_s, compile_s) in compile_concurrently(
-            lowerers, compile_workers
-        ).items():
-            built[job] = (compiled, lower_s, compile_s)
-        print(f"throughput: compiled {len(jobs)} programs, {compile_workers} at a time", flush=True)
+        built = compile_concurrently(lowerers, compile_workers, pool)
+        print(
+            f"throughput: traced {len(jobs)} programs, {compile_workers} compiling at a time",
+            flush=True,
+        )
     return {
         "env": env,
         "num_envs": num_envs,
@@ -180,7 +183,7 @@ def time_built(plan: dict, repeats: int = 3, on_row=None) -> list[dict]:
         for v in names:
             try:
                 if (n, v) in built:
-                    compiled, lower_s, compile_s = built.pop((n, v))
+                    _, compiled, lower_s, compile_s = built.pop((n, v))()
                     if isinstance(compiled, Exception):
                         raise compiled
                     m = time_program(compiled, n, n_steps(n), repeats)

@@ -100,11 +100,11 @@ def measure(env: str, s: Setting, iterations: int, repeats: int = 3, buffer: int
     return time_chunks(job, compiled, time.perf_counter() - t0, repeats)
 
 
-def build(env: str, settings, iterations, buffer: int, compile_workers: int = 1) -> dict:
+def build(env: str, settings, iterations, buffer: int, compile_workers: int = 1, pool=None) -> dict:
     """Each setting's run state and program, compiled ahead of timing when
-    ``compile_workers > 1`` (compiled in a thread pool of that size while the next one is
-    traced). ``iterations`` is an int or a function of the setting (to keep each chunk a few
-    seconds)."""
+    ``compile_workers > 1`` (compiled in a thread pool of that size, or in ``pool``, while the
+    next one is traced: :func:`benchmarks.common.compile_concurrently`). ``iterations`` is an
+    int or a function of the setting (to keep each chunk a few seconds)."""
 
     def n_iterations(s):
         return iterations(s) if callable(iterations) else iterations
@@ -117,10 +117,7 @@ def build(env: str, settings, iterations, buffer: int, compile_workers: int = 1)
             return job, job.pop("lowered")
 
         lowerers = {i: functools.partial(lower, s) for i, s in enumerate(settings)}
-        for i, (job, program, _, seconds) in compile_concurrently(
-            lowerers, compile_workers
-        ).items():
-            compiled[i] = (job, program, seconds)
+        compiled = compile_concurrently(lowerers, compile_workers, pool)
     return {
         "env": env,
         "settings": list(settings),
@@ -144,7 +141,7 @@ def time_built(plan: dict, repeats: int, env_rows=(), on_row=None) -> list[dict]
     for i, s in enumerate(plan["settings"]):
         try:
             if i in compiled:
-                job, program, seconds = compiled.pop(i)
+                job, program, _, seconds = compiled.pop(i)()
                 if isinstance(program, Exception):
                     raise program
                 row = time_chunks(job, program, seconds, repeats)

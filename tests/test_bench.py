@@ -10,6 +10,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -65,7 +68,7 @@ def test_time_to_solve_runs_while_the_other_programs_compile(tmp_path, monkeypat
     assert len(s["per_seed"]) == 3 and [e["step"] for e in s["eval_curve"]] == [16, 32]
     assert r["throughput"][0]["neb_augmented"]["env_steps_per_second"] > 0
     assert {"compile_ahead", "throughput", "solve"} <= set(r["section_seconds"])
-    assert (tmp_path / "solve-reacher2d" / "metrics.jsonl").exists()
+    assert (tmp_path / f"{r['slug']}-solve-reacher2d" / "metrics.jsonl").exists()
 
 
 def test_bad_suite_flags_are_named():
@@ -145,6 +148,18 @@ def test_time_to_solve_median_counts_unsolved_seeds_as_slowest():
     assert solve._median_with_unsolved(seeds, "seconds") == 30.0
     assert solve._median_with_unsolved(seeds[:2] + [{"seconds": None}], "seconds") is None
     assert solve._median_with_unsolved([{"seconds": 1.0}, {"seconds": 3.0}], "seconds") == 2.0
+
+
+def test_solve_command_time_ends_at_its_exit_not_when_it_is_collected(tmp_path, monkeypatch):
+    """The suite collects the run only after compiling the other sections; the recorded
+    wall-clock must still be the process's own."""
+    real = subprocess.Popen
+    quick = [sys.executable, "-c", "raise SystemExit(3)"]
+    monkeypatch.setattr(solve.subprocess, "Popen", lambda cmd, **kw: real(quick, **kw))
+    run = solve.start(str(tmp_path))
+    time.sleep(3.0)
+    out = solve.finish(run)
+    assert out["returncode"] == 3 and out["command_wall_seconds"] < 2.0
 
 
 def test_solve_flags_are_validated():
