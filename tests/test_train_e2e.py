@@ -1,0 +1,197 @@
+"""Learner end to end: the ``nebjax`` command line (outputs, bad flags, stopping once solved,
+eval) and the sharded program on four CPU devices (a subprocess)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from train import checkpoint
+from train.cli import main
+from train.loop import Trainer
+
+
+def test_cli_smoke_writes_every_output(tmp_path):
+    out = tmp_path / "run"
+    rc = main(
+        [
+            "train",
+            "--num_envs",
+            "8",
+            "--total_steps",
+            "96",
+            "--log_every",
+            "48",
+            "--eval_every",
+            "96",
+            "--eval_envs",
+            "4",
+            "--checkpoint_every",
+            "48",
+            "--learner.batch_size",
+            "16",
+            "--learner.buffer_capacity",
+            "256",
+            "--learner.actor_hidden",
+            "32,32",
+            "--learner.critic_hidden",
+            "32,32",
+            "--tank.k",
+            "8",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert rc == 0
+    for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
+        assert (out / name).exists(), name
+    rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
+    assert [r["step"] for r in rows] == [48, 96] and "eval/success_rate" in rows[-1]
+    assert json.load(open(out / "config.json"))["tank"] == {"feeding_coefficient": 8.0}
+    assert checkpoint.latest_step(str(out)) == 96
+    assert main(["eval", str(out), "--episodes", "4"]) == 0
+    assert (out / "eval.json").exists() and (out / "eval_rollout.png").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--num_envs", "0"], "num_envs"),
+        (["--env", "nope"], "nope"),
+        (["--tank.kk", "1"], "--tank.kk"),
+        (["--learner.gamma", "2"], "learner.gamma"),
+        (["--num_envs", "abc"], "--num_envs"),
+        (["--tank.e0", "50"], "e0"),
+        (["--bogus", "1"], "--bogus"),
+        (["--env.num_obstacles", "-1"], "num_obstacles"),
+    ],
+)
+def test_bad_flags_fail_before_compile_naming_the_flag(argv, flag, tmp_path):
+    with pytest.raises(SystemExit, match=flag.replace(".", r"\.")):
+        main(
+            [
+                "train",
+                "--out",
+                str(tmp_path / "r"),
+                "--log_every",
+                "1024",
+                "--total_steps",
+                "1024",
+                "--eval_every",
+                "0",
+                "--checkpoint_every",
+                "0",
+                *argv,
+            ]
+        )
+
+
+def test_sharded_over_four_cpu_devices_matches_one_device():
+    code = r"""
+import jax, numpy as np
+from train.loop import Trainer, TrainConfig, make_mesh
+from train.ddpg import LearnerConfig
+assert len(jax.devices()) == 4
+c = TrainConfig(num_envs=8, total_steps=16, log_every=8, eval_every=0, checkpoint_every=0)
+l = LearnerConfig(batch_size=8, buffer_capacity=64, actor_hidden=(32,), critic_hidden=(32,))
+one = Trainer(c, l); four = Trainer(c, l, mesh=make_mesh())
+a, sa = one.chunk_fn()(one.init_runs())
+b, sb = four.chunk_fn()(four.init_runs())
+assert len(b.env_state.obs.sharding.device_set) == 4
+assert b.buffer.data.obs.sharding.spec[0] == "data"
+assert float(sb["max_energy"]) <= 10.0
+for x, y in zip(jax.tree.leaves(a.agent), jax.tree.leaves(b.agent)):
+    np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-5)
+print("ok")
+"""
+    env = dict(
+        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-3000:]
+
+
+def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, monkeypatch):
+    """Time-to-solve: per-run times are read after the evaluation, and the run stops early.
+
+    The two runs are a ``--sweep k=5,15``: ``nebjax eval`` evaluates each with its own K.
+    """
+
+    def evaluate(self, actor_params, key, sweep=None):  # every run "solves" at once
+        return {"eval/success_rate": jnp.ones(()), "eval/max_energy": jnp.zeros(())}
+
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
+    out = tmp_path / "run"
+    argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0"]
+    argv += ["--sweep", "k=5,15", "--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
+    argv += ["--stop_when_solved", "true", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
+    assert [r["step"] for r in rows] == [8, 16]  # stopped at the first evaluation, not at 48
+    last = rows[-1]
+    assert last["eval_wall_time"] >= last["wall_time"] > 0
+    assert last["solved_wall_time"] == [last["eval_wall_time"]] * 2
+    # The stopped run left a checkpoint; a multi-seed run evaluates seed by seed.
+    monkeypatch.undo()
+    assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1"]) == 0
+    ev = json.load(open(out / "eval.json"))
+    assert ev["seeds"] == 2 and len(ev["eval/success_rate"]) == 2
+    assert ev["sweep"] == {"feeding_coefficient": [5.0, 15.0]}
+    assert ev["eval/max_energy/mean"] == pytest.approx(np.mean(ev["eval/max_energy"]))
+    assert max(ev["eval/max_energy"]) <= 10.0  # Emax of the reacher's tank
+    assert (out / "eval_rollout.png").exists()
+    with pytest.raises(SystemExit, match="plot_seed"):
+        main(["eval", str(out), "--plot_seed", "2"])
+
+
+def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
+    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved."""
+
+    first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # seed 0's eval key (seed + 1e4)
+
+    def evaluate(self, actor_params, key, sweep=None):  # vmapped: only seed 0 "solves"
+        solved = jnp.all(key == first).astype(jnp.float32)
+        return {"eval/success_rate": solved, "eval/max_energy": jnp.zeros(())}
+
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
+    out = tmp_path / "run"
+    argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
+    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
+    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
+    base = [*argv, "--stop_when_solved", "true", "--out", str(out), "--quiet"]
+    assert main([*base, "--solved_seeds", "1"]) == 0
+    rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
+    assert [r["step"] for r in rows] == [8, 16]
+    assert rows[-1]["solved_wall_time"] == [rows[-1]["eval_wall_time"], None]
+    shutil.rmtree(out)
+    assert main(base) == 0  # every seed (the default) never happens: runs to --total_steps
+    assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 48
+    with pytest.raises(SystemExit, match="solved_seeds"):
+        main([*base, "--solved_seeds", "3"])
+
+
+def test_a_later_run_in_the_same_process_counts_from_its_own_start():
+    import time
+
+    from train import PROCESS_START, cli
+
+    cli._run_start()
+    before = time.time()
+    assert cli._run_start() >= before > PROCESS_START
+    # In a fresh process the first run counts from the import of `train`.
+    code = "from train import PROCESS_START, cli; assert cli._run_start() == PROCESS_START"
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ})
