@@ -97,9 +97,8 @@ def compile_concurrently(lowerers: dict, workers: int = 1, pool=None) -> dict:
     if pool is None:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(workers) as own:
-            pending = compile_concurrently(lowerers, workers, own)
-        return {key: _done(*result()) for key, result in pending.items()}
+        with ThreadPoolExecutor(workers) as own:  # leaving it waits for every compile
+            return compile_concurrently(lowerers, workers, own)
 
     def compile_one(lowered):
         t0 = time.perf_counter()

@@ -101,8 +101,7 @@ def wait_first_chunk(run: dict, poll: float = 1.0) -> float:
 def finish(run: dict) -> dict:
     """Wait for the subprocess, copy its logs next to the result file and summarise them."""
     proc, run_dir, keep, seeds = run["proc"], run["run_dir"], run["keep"], run["seeds"]
-    proc.wait()
-    run["watcher"].join()
+    run["watcher"].join()  # it waits for the process
     wall = run["ended"]["t"] - run["t0"]  # to the process's exit, not to this call
     run["log"].seek(0)
     output = run["log"].read()
