@@ -224,10 +224,17 @@ def solve_lines(sv: dict | None) -> list[str]:
         "from the command's start, compile included): "
     )
     if med is None:
+        if sv.get("stopped_by") == "total_steps":  # the budget, not the cap, ended the run
+            within = (
+                f"its step budget ({sv['last_step'] / 1e6:.1f}M env steps per seed, "
+                f"{sv['last_wall_time']:.0f} s; the cap of {sv['max_seconds']:.0f} s was not "
+                "reached)"
+            )
+        else:
+            within = f"{sv['last_wall_time']:.0f} s (cap {sv['max_seconds']:.0f} s)"
         body = (
-            f"**not reached** by the median seed within {sv['last_wall_time']:.0f} s "
-            f"(cap {sv['max_seconds']:.0f} s); {sv['solved_seeds']} of {sv['seeds']} seeds "
-            f"solved (per seed: {seeds})."
+            f"**not reached** by the median seed within {within}; {sv['solved_seeds']} of "
+            f"{sv['seeds']} seeds solved (per seed: {seeds})."
         )
     else:
         body = f"median **{med:.0f} s** ({sv['median_env_steps'] / 1e6:.1f}M env steps); "

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -34,9 +35,15 @@ def start(
     max_seconds: float = 300.0,
     extra: tuple[str, ...] = (),
     prefix: str = "",
+    total_steps: int = 40_960_000,
 ) -> dict:
     """Launch the ``nebjax train`` subprocess; :func:`finish` waits for it and copies its logs
-    to ``out_dir/<prefix>solve-<env>``."""
+    to ``out_dir/<prefix>solve-<env>``.
+
+    ``total_steps`` (per seed) replaces the recipe's training budget and is set far beyond
+    what ``max_seconds`` allows, so that the run ends when enough seeds have solved or at the
+    cap, not at the end of a budget (the recipe's 12.3M steps would end it after about 330 s
+    on an H100). It changes nothing else: no schedule of the recipe depends on it."""
     # The run (its checkpoints are large) goes to a scratch folder; its logs are copied out.
     run_dir = tempfile.mkdtemp(prefix=f"nebjax-solve-{env}-")
     cmd = [
@@ -59,6 +66,8 @@ def start(
         str(seeds // 2 + 1),
         "--max_seconds",
         str(max_seconds),
+        "--total_steps",
+        str(total_steps),
         "--out",
         run_dir,
         "--quiet",
@@ -118,6 +127,7 @@ def finish(run: dict) -> dict:
         "seeds": seeds,
         "max_seconds": run["max_seconds"],
         "returncode": proc.returncode,
+        "stopped_by": stopped_by(output, proc.returncode),
         "command_wall_seconds": wall,
         "logs": f"{os.path.basename(keep)}/ (next to the result file)",
     }
@@ -137,6 +147,19 @@ def finish(run: dict) -> dict:
         )
     )
     return result
+
+
+def stopped_by(output: str, returncode: int) -> str:
+    """What ended the run, from ``nebjax train``'s own last words: ``"solved"`` (enough seeds
+    reached the rate), ``"max_seconds"`` (the cap), ``"total_steps"`` (the step budget) or
+    ``"error"``."""
+    if returncode != 0:
+        return "error"
+    if "stopping: --max_seconds" in output:
+        return "max_seconds"
+    if re.search(r"^stopping: .* reached \d+% eval success", output, re.M):
+        return "solved"
+    return "total_steps"
 
 
 def _shown(cmd: list[str]) -> str:

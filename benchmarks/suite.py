@@ -131,11 +131,11 @@ def start_solve(out: str, env: str, solve_prof: dict, cap: float, slug: str) -> 
     return solve.start(
         out,
         env,
-        solve_prof["seeds"],
-        solve_prof.get("eval_every", 1_024_000),
-        cap,
-        tuple(solve_prof.get("extra", ())),
-        f"{slug}-",
+        seeds=solve_prof["seeds"],
+        eval_every=solve_prof.get("eval_every", 1_024_000),
+        max_seconds=cap,
+        extra=tuple(solve_prof.get("extra", ())),
+        prefix=f"{slug}-",
     )
 
 

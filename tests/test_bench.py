@@ -64,6 +64,8 @@ def test_time_to_solve_runs_while_the_other_programs_compile(tmp_path, monkeypat
     r = json.load(open(next(tmp_path.glob("*.json"))))
     s = r["solve"]
     assert s["returncode"] == 0 and "overlapped_with" in s, s.get("error")
+    # The profile's --total_steps comes after the harness's own budget and wins.
+    assert "--total_steps 40960000" in s["command"] and s["stopped_by"] == "total_steps"
     assert "--solved_seeds 2" in s["command"] and "--out" not in s["command"]
     assert len(s["per_seed"]) == 3 and [e["step"] for e in s["eval_curve"]] == [16, 32]
     assert r["throughput"][0]["neb_augmented"]["env_steps_per_second"] > 0

@@ -157,8 +157,10 @@ def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, mo
         main(["eval", str(out), "--plot_seed", "2"])
 
 
-def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
-    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved."""
+def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch, capsys):
+    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved; the
+    benchmark reads what ended the run from what the command prints."""
+    from benchmarks import solve
 
     first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # seed 0's eval key (seed + 1e4)
 
@@ -177,9 +179,15 @@ def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
     assert [r["step"] for r in rows] == [8, 16]
     assert rows[-1]["solved_wall_time"] == [rows[-1]["eval_wall_time"], None]
+    assert solve.stopped_by(capsys.readouterr().out, 0) == "solved"
     shutil.rmtree(out)
     assert main(base) == 0  # every seed (the default) never happens: runs to --total_steps
     assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 48
+    assert solve.stopped_by(capsys.readouterr().out, 0) == "total_steps"
+    shutil.rmtree(out)
+    assert main([*base, "--max_seconds", "1e-9"]) == 0  # out of time after the first chunk
+    assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 8
+    assert solve.stopped_by(capsys.readouterr().out, 0) == "max_seconds"
     with pytest.raises(SystemExit, match="solved_seeds"):
         main([*base, "--solved_seeds", "3"])
 
