@@ -3,7 +3,8 @@
 The energy entering the tank is ``F(K * P(S_t, S_{t+1}))`` (Eq. 3.8) where ``P`` is the
 potential-based progress ``V(S_t) - V(S_{t+1})`` (Eq. 3.7). ``F`` must be monotone
 non-decreasing with ``F(0) == 0``; then no energy enters while the robot moves away from
-the target (Intelligent Selective Passivity, Eq. 3.15-3.17).
+the target (Intelligent Selective Passivity, Eq. 3.15-3.17). ISP itself needs only
+``F(x) <= 0`` for ``x <= 0``: the tank clips ``E_in`` to ``[0, Emax - E]`` afterwards.
 
 Feeding functions are small frozen dataclasses so that they are hashable and can sit in the
 static part of :class:`nebjax.tank.TankConfig`.
@@ -43,15 +44,32 @@ class LinearFeeding:
 class SaturatingFeeding:
     """``F(x) = limit * tanh(x / limit)``: linear near 0, at most ``limit`` joules a step.
 
-    Monotone with ``F(0) == 0``, so ISP holds; it bounds the power a single lucky step can
-    buy, which the linear form does not (Sec. 7.3.1).
+    Odd with ``F(0) == 0`` and slope 1 at 0, so ISP holds (``F(x) <= 0`` for ``x <= 0``);
+    it bounds the power a single lucky step can buy, which the linear form does not
+    (Sec. 7.3.1). In exact arithmetic ``F`` is strictly increasing with ``|F| < limit``; in
+    float32 ``|F|`` reaches ``limit`` once ``tanh`` rounds to 1 (XLA's CPU ``tanh`` does
+    from ``|x| = 8 limit``), and between about 4 and 8 limits it is monotone only to
+    within a few ulps (dips of up to ~2.5 float32 eps relative to the limit). Neither
+    affects ISP or the ``Emax`` bound, which the tank's clip enforces.
+
+    ``limit`` is stored as a Python float (so the function stays hashable and static in a
+    :class:`nebjax.tank.TankConfig`); it must be a finite number ``> 0``.
     """
 
     limit: float = 1.0
 
     def __post_init__(self):
-        if not (self.limit > 0 and self.limit < float("inf")):
-            raise ValueError(f"SaturatingFeeding.limit must be finite and > 0, got {self.limit}")
+        try:
+            if isinstance(self.limit, (str, bytes)):
+                raise TypeError("a string is not a number")
+            limit = float(self.limit)
+        except (TypeError, ValueError) as e:
+            raise ValueError(
+                f"SaturatingFeeding.limit must be a real number, got {self.limit!r}"
+            ) from e
+        if not 0 < limit < float("inf"):
+            raise ValueError(f"SaturatingFeeding.limit must be finite and > 0, got {self.limit!r}")
+        object.__setattr__(self, "limit", limit)
 
     def __call__(self, scaled_progress: jax.Array) -> jax.Array:
         return self.limit * jnp.tanh(scaled_progress / self.limit)
