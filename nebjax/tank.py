@@ -65,10 +65,13 @@ class TankConfig:
       e_max: safety limit ``Emax`` in J; may be ``inf`` (no limit, pure-depletion papers).
       feeding_coefficient: energy coefficient ``K`` in J per unit of potential (Eq. 3.8).
       braking_coefficient: metabolic cost ``m`` of Eq. 3.4, scalar or ``(num_actuators,)``.
-      torque_scale: factor applied to the actuator force before accounting; 1.0 is SI
-        (N m, J). The HalfCheetah preset uses 0.01 to reproduce the thesis's units.
+      torque_scale: factor applied to the actuator force before accounting, in both the
+        motoring (``tau dq``) and the braking (``m tau^2``) branch; 1.0 is SI (N m, J).
+        The thesis's Experiment 3 (HalfCheetah) used 0.01 (``tau' = gear ctrl / 100``,
+        with ``m = 1`` on ``tau'``); the energies are then in those scaled units.
       depletion_penalty: ``N`` of Algorithm 2, subtracted once when the tank empties.
-      success_bonus: ``P`` of Algorithm 2, added when the task reports success.
+      success_bonus: ``P`` of Algorithm 2, paid by the env wrapper on success (see
+        :class:`nebjax.wrapper.NEBWrapper` for when).
       energy_reward_weight: weight of ``R_energy = E_in - E_out``.
       level_reward_weight: ``c`` of the level penalty ``-c (1 - E / E_ref)``.
       tank_reward_weight: ``alpha_tank`` of ``R_tank = E - Emax`` (Eq. 3.12-3.13).
@@ -166,7 +169,14 @@ class TankConfig:
 
 
 def stack_configs(configs: list[TankConfig]) -> TankConfig:
-    """One config whose numeric leaves carry a leading axis, for a ``vmap`` sweep."""
+    """One config whose numeric leaves carry a leading axis of ``len(configs)``.
+
+    ``jax.vmap`` over the result runs one tank per config (a hyper-parameter sweep). Each
+    config is validated first (scalar leaves; ``braking_coefficient`` scalar or 1-D, not yet
+    checked against an actuator count, which :func:`tank_init` does per config); the static
+    fields (``feeding``, ``mode``, ``level_reference``) must be equal, and each numeric field
+    must have the same shape in every config. Raises ``ValueError`` otherwise.
+    """
     if not configs:
         raise ValueError("stack_configs needs at least one TankConfig")
     for c in configs:
@@ -174,6 +184,14 @@ def stack_configs(configs: list[TankConfig]) -> TankConfig:
     statics = {(c.feeding, c.mode, c.level_reference) for c in configs}
     if len(statics) != 1:
         raise ValueError("stack_configs: feeding, mode and level_reference must be equal")
+    for f in dataclasses.fields(TankConfig):
+        if f.name in ("feeding", "mode", "level_reference"):
+            continue
+        shapes = {jnp.shape(getattr(c, f.name)) for c in configs}
+        if len(shapes) != 1:
+            raise ValueError(
+                f"stack_configs: TankConfig.{f.name} has different shapes {sorted(shapes)}"
+            )
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *configs)
 
 
@@ -209,9 +227,20 @@ class TankState:
     max_energy: jax.Array
 
     @property
-    def average_power(self) -> jax.Array:
-        """J out per update (multiply by the control rate for watts), as in Fig. 4.10."""
+    def energy_out_per_step(self) -> jax.Array:
+        """Mean energy out per tank update since reset, in J per update (0 before any)."""
         return self.total_energy_out / jnp.maximum(self.steps, 1)
+
+    def mean_power_out(self, control_period: float | jax.Array) -> jax.Array:
+        """Mean power drawn since reset in W: total ``E_out`` over the time elapsed.
+
+        This is Fig. 4.10's "average power" (energy used in a trial divided by its
+        duration). ``control_period`` is the time one tank update covers, in s (the env's
+        ``dt``: physics timestep times substeps), ``> 0``.
+        """
+        if _is_concrete(control_period) and not np.all(np.asarray(control_period) > 0):
+            raise ValueError(f"mean_power_out: control_period must be > 0, got {control_period}")
+        return self.energy_out_per_step / control_period
 
 
 def tank_init(config: TankConfig, num_actuators: int, dtype=jnp.float32) -> TankState:
@@ -248,8 +277,9 @@ def energy_out(
 
     Motoring (``tau * dq > 0``): ``tau * dq`` (Eq. 3.3, energy sampling under ZOH).
     Otherwise (braking, or no motion): the metabolic cost ``m * tau**2`` (Eq. 3.4).
-    Both branches are ``>= 0``. A non-finite result charges ``max(budget, 0)``, the
-    energy left in the tank, so a NaN torque empties the tank instead of poisoning it.
+    Both branches are ``>= 0``. An actuator whose torque, joint positions or result is not
+    finite is charged ``max(budget, 0)``, the energy left in the tank, so a NaN torque or a
+    diverged simulation (NaN or infinite ``q``) empties the tank instead of poisoning it.
 
     Args:
       torque: ``tau_t`` per actuator, ``(num_actuators,)``.
@@ -271,8 +301,10 @@ def energy_out(
     braking_cost = braking_coefficient * jnp.square(torque)
     out = jnp.where(motoring, work, braking_cost)
     charge = jnp.broadcast_to(jnp.maximum(jnp.asarray(budget, out.dtype), 0.0), out.shape)
-    # ``work > 0`` is False for NaN, so both branches must be screened for finiteness.
-    return jnp.where(jnp.isfinite(out), jnp.maximum(out, 0.0), charge)
+    # ``work > 0`` is False for NaN, so both branches must be screened for finiteness; a
+    # non-finite q can hide behind a finite braking cost, so the inputs are screened too.
+    finite = jnp.isfinite(out) & jnp.isfinite(torque) & jnp.isfinite(q_prev) & jnp.isfinite(q_next)
+    return jnp.where(finite, jnp.maximum(out, 0.0), charge)
 
 
 def energy_in(

@@ -232,6 +232,23 @@ def test_non_finite_torque_empties_the_tank_without_nan(bad):
     assert np.all(np.asarray(passivity_layer(jnp.array([1.0, np.nan, 2.0]), out.energy)) == 0)
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("which", ["q_prev", "q_next"])
+@pytest.mark.parametrize("torque", [0.5, -0.5, 0.0])
+def test_non_finite_joint_position_empties_the_tank(bad, which, torque):
+    """A diverged simulation (NaN or infinite q) must not hide behind the braking cost."""
+    config = TankConfig()
+    q = {"q_prev": jnp.zeros(2), "q_next": jnp.full(2, 0.1)}
+    q[which] = q[which].at[0].set(bad)
+    tau = jnp.array([torque, 0.3])
+    out = jax.jit(tank_step)(config, tank_init(config, 2), tau, q["q_prev"], q["q_next"], 1.0, 0.0)
+    for leaf in jax.tree.leaves(out):
+        assert np.all(np.isfinite(np.asarray(leaf, np.float64)))
+    assert float(out.energy_out[0]) == pytest.approx(config.e0)
+    assert float(out.energy_out[1]) == pytest.approx(0.3 * 0.1)  # the other actuator as usual
+    assert bool(out.depleted) and float(out.energy_in) == 0
+
+
 def test_nan_potential_gives_no_energy_in():
     config = TankConfig()
     out = tank_step(
@@ -289,7 +306,13 @@ def test_episode_totals():
     s = step(config, s, jnp.zeros(1), jnp.zeros(1), jnp.zeros(1), 0.0, 0.0)
     assert int(s.steps) == 2 and int(s.steps_decoupled) == 1
     assert float(s.total_energy_out) == 1.0 and float(s.max_energy) == 1.0
-    assert float(s.average_power) == 0.5
+    assert float(s.energy_out_per_step) == 0.5  # J per update
+    assert float(s.mean_power_out(0.1)) == pytest.approx(5.0)  # W, with a 0.1 s period
+    assert float(jax.jit(lambda s, dt: s.mean_power_out(dt))(s, 0.05)) == pytest.approx(10.0)
+    assert not hasattr(s, "average_power")  # it was J per update, not watts
+    with pytest.raises(ValueError, match="control_period"):
+        s.mean_power_out(0.0)
+    assert float(tank_init(config, 1).mean_power_out(0.1)) == 0.0  # no update yet
     assert float(s.prev_energy) == 0.0
 
 
@@ -348,6 +371,17 @@ def test_config_sweep_is_a_vmap():
         )
     )(config)
     np.testing.assert_allclose(out, [0.0, 0.1, 1.5], rtol=1e-6)
+
+
+def test_stack_configs_rejects_mismatched_shapes_and_statics():
+    with pytest.raises(ValueError, match="braking_coefficient"):
+        stack_configs([TankConfig(), TankConfig(braking_coefficient=np.ones(3))])
+    with pytest.raises(ValueError, match="feeding"):
+        stack_configs([TankConfig(), TankConfig(feeding=SaturatingFeeding(1.0))])
+    with pytest.raises(ValueError, match="at least one"):
+        stack_configs([])
+    stacked = stack_configs([TankConfig(braking_coefficient=np.full(3, m)) for m in (1.0, 2.0)])
+    assert stacked.braking_coefficient.shape == (2, 3)
 
 
 def test_grad_through_the_tank_is_finite():
