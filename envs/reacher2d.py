@@ -11,14 +11,29 @@ The task reward is ``-0.5 D + 20 [D < 0.05]`` with ``D`` the planar end-effector
 distance after the step; the tank adds ``E_in - E_out - 5 (1 - E/Emax)`` and the -500
 depletion penalty (Eq. 4.6). The potential feeding the tank is ``V(S) = D``.
 
-With ``num_obstacles > 0`` fixed boxes (half-size 0.1 x 0.1 x 0.2 m) are placed per episode
-at random, away from the arm's initial pose (angle from the +x axis in [0.35, 2 pi - 0.35],
-radius U(0.35, 1.5) m); pushing against them drains the tank (ISP, Fig. 4.9).
+With ``num_obstacles > 0`` fixed boxes (half-size 0.1 x 0.1 x 0.2 m, mocap bodies that collide
+with the arm only) are placed per episode at random, clear of the arm's initial pose; pushing
+against them drains the tank (ISP, Fig. 4.9). Placement rule, in polar coordinates
+``(rho, alpha)`` of the box centre about the base, with ``alpha`` from the +x axis:
+
+    rho ~ U(0.35, 1.5),   alpha ~ U(alpha_min(rho), 2 pi - alpha_min(rho)),
+    alpha_min(rho) = 2 q_noise + arcsin((r_arm + h_box) / rho).
+
+At reset ``|q1|, |q2| <= q_noise`` (``init_qpos_noise``), so the arm's centre line (both link
+segments and the fingertip centre, all positive combinations of the two link directions) lies
+in the cone ``|angle| <= max(|q1|, |q1 + q2|) <= 2 q_noise``. The arm is that centre line
+dilated by ``r_arm = 0.1`` m (capsule and fingertip radius); the box's footprint lies in the
+disc of radius ``h_box = 0.1 sqrt 2`` (its half-diagonal) around its centre. A centre at
+angular gap ``delta <= pi/2`` from the cone is at least ``rho sin(delta)`` from it, so a gap
+of ``arcsin((r_arm + h_box) / rho)`` keeps the box off the arm: no reset starts in contact
+(the bound is conservative; over 20,000 resets the closest box was 6.5 cm away). The radii
+and half-sizes are read from the model; the draw is branch-free and jittable.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -39,6 +54,9 @@ OBSERVATION_NAMES = (
     "y_ee",
 )
 
+# Obstacle centres are drawn at these distances from the base (m); see the module docstring.
+OBSTACLE_RADIUS_RANGE = (0.35, 1.5)
+
 _OBSTACLE = (
     '<body name="obstacle{i}" mocap="true" pos="0 {y} 0.2">'
     '<geom name="obstacle{i}" type="box" size="0.1 0.1 0.2" contype="0" conaffinity="2" '
@@ -54,7 +72,8 @@ class Reacher2DConfig:
     target_radius: float = 1.5
     omega_max: float = 1.0
     success_distance: float = 0.05
-    success_bonus: float = 20.0
+    # Per-step reward while D < success_distance (Eq. 4.6); not TankConfig.success_bonus.
+    near_reward: float = 20.0
     distance_weight: float = 0.5
     init_qpos_noise: float = 0.1
     init_qvel_noise: float = 0.005
@@ -64,7 +83,7 @@ class Reacher2DConfig:
         for name in ("target_radius", "success_distance", "distance_weight"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"reacher2d: {name} must be > 0, got {getattr(self, name)}")
-        for name in ("omega_max", "init_qpos_noise", "init_qvel_noise", "success_bonus"):
+        for name in ("omega_max", "init_qpos_noise", "init_qvel_noise", "near_reward"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"reacher2d: {name} must be >= 0, got {getattr(self, name)}")
         if self.n_substeps < 1:
@@ -85,6 +104,29 @@ class Reacher2D(MjxEnv):
         obstacles = "".join(_OBSTACLE.format(i=i, y=10.0 + i) for i in range(config.num_obstacles))
         super().__init__(xml.replace("<!--OBSTACLES-->", obstacles), config.n_substeps)
         self._ee_geom = self.mj_model.geom("fingertip").id
+        if config.num_obstacles:
+            self._obstacle_clearance = self._clearance_distance()
+            rho_min = OBSTACLE_RADIUS_RANGE[0]
+            worst = 2 * config.init_qpos_noise + math.asin(
+                min(1.0, self._obstacle_clearance / rho_min)
+            )
+            if not (self._obstacle_clearance < rho_min and worst < math.pi):
+                raise ValueError(
+                    f"reacher2d: with init_qpos_noise={config.init_qpos_noise} no obstacle at "
+                    f"{rho_min} m can be placed clear of the arm's initial pose"
+                )
+
+    def _clearance_distance(self) -> float:
+        """``r_arm + h_box``: the least centre-line-to-box-centre distance without contact."""
+        m = self.mj_model
+        r_arm = max(float(m.geom(g).size[0]) for g in ("link1", "link2", "fingertip"))
+        half = m.geom("obstacle0").size
+        return r_arm + math.hypot(float(half[0]), float(half[1]))
+
+    def obstacle_min_angle(self, radius: jax.Array) -> jax.Array:
+        """``alpha_min(rho)``: least angle from +x of a box centre at ``radius`` (docstring)."""
+        ratio = jnp.minimum(self._obstacle_clearance / radius, 1.0)
+        return 2 * self.config.init_qpos_noise + jnp.arcsin(ratio)
 
     def _target(self, info: dict, time: jax.Array) -> jax.Array:
         angle = info["target_phase"] + info["target_omega"] * time
@@ -102,10 +144,12 @@ class Reacher2D(MjxEnv):
         fields = {}
         if c.num_obstacles:
             k_a, k_rad = jax.random.split(k_obs)
+            lo, hi = OBSTACLE_RADIUS_RANGE
+            radius = jax.random.uniform(k_rad, (c.num_obstacles,), minval=lo, maxval=hi)
+            alpha_min = self.obstacle_min_angle(radius)
             angle = jax.random.uniform(
-                k_a, (c.num_obstacles,), minval=0.35, maxval=2 * jnp.pi - 0.35
+                k_a, (c.num_obstacles,), minval=alpha_min, maxval=2 * jnp.pi - alpha_min
             )
-            radius = jax.random.uniform(k_rad, (c.num_obstacles,), minval=0.35, maxval=1.5)
             xy = radius[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)
             fields["mocap_pos"] = jnp.concatenate([xy, jnp.full((c.num_obstacles, 1), 0.2)], -1)
         data = self.pipeline_init(qpos, qvel, **fields)
@@ -132,7 +176,7 @@ class Reacher2D(MjxEnv):
         info["target"] = target
         distance = jnp.linalg.norm(self.end_effector(data) - target)
         near = distance < c.success_distance
-        reward = -c.distance_weight * distance + c.success_bonus * near
+        reward = -c.distance_weight * distance + c.near_reward * near
         info["success"] = near
         metrics = {"reward/task": reward, "distance": distance, "success": near.astype(jnp.float32)}
         return state.replace(

@@ -55,9 +55,21 @@ def test_model_matches_the_facts():
     np.testing.assert_allclose(m.actuator_ctrlrange, [[-1, 1], [-1, 1]])
     assert not m.jnt_limited[0] and m.jnt_limited[1]
     np.testing.assert_allclose(m.jnt_range[1], [-3, 3])
-    # Capsule of radius 0.1, length 0.75 at density 10: pi r^2 (L + 4/3 r) * 10.
-    link = math.pi * 0.01 * (0.75 + 4 / 3 * 0.1) * 10
-    np.testing.assert_allclose(m.body_mass[1], link + 4 / 3 * math.pi * 0.001 * 10 * 0, rtol=1e-6)
+    # Capsule of radius 0.1, length 0.75 at density 10: pi r^2 (L + 4/3 r) * 10; sphere of
+    # radius 0.1 at density 10: 4/3 pi r^3 * 10.
+    link = math.pi * 0.1**2 * (0.75 + 4 / 3 * 0.1) * 10
+    sphere = 4 / 3 * math.pi * 0.1**3 * 10
+    for name in ("link1", "link2"):
+        assert m.geom_bodyid[m.geom(name).id] == m.body(name).id
+        np.testing.assert_allclose(m.body_mass[m.body(name).id], link, rtol=1e-6)
+    # The fingertip sphere is the only geom of its own body, welded to link2 (no joint); that
+    # body carries exactly the sphere's mass, so link2 plus its tip weighs link + sphere.
+    tip = m.geom_bodyid[m.geom("fingertip").id]
+    assert tip == m.body("fingertip").id and m.body_parentid[tip] == m.body("link2").id
+    assert m.body_jntnum[tip] == 0 and np.sum(m.geom_bodyid == tip) == 1
+    np.testing.assert_allclose(m.body_mass[tip], sphere, rtol=1e-6)
+    np.testing.assert_allclose(m.body_subtreemass[m.body("link2").id], link + sphere, rtol=1e-6)
+    np.testing.assert_allclose(m.body_subtreemass[0], 2 * link + sphere, rtol=1e-6)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     np.testing.assert_allclose(d.geom_xpos[m.geom("fingertip").id], [1.6, 0, 0.2], atol=1e-9)
@@ -94,6 +106,73 @@ def _rollout(env, n_envs, n_steps, key, actions=None):
         return jax.lax.scan(body, (state, 0), jax.random.split(keys[0], n_steps))[1]
 
     return jax.jit(run)(key)
+
+
+def _retarget(env, state, radius, phase, omega=0.0):
+    """``state`` with the target on a new circle, ``info["target"]`` and the tank's stored
+    potential ``V(S_t)`` recomputed to match (a stale ``V(S_t)`` would feed the first step
+    with the jump between the old and the new target). The observation keeps the old target
+    until the next step; the fixed-action rollouts below do not read it."""
+    radius, phase, omega = (jnp.float32(x) for x in (radius, phase, omega))
+    info = {**state.info, "target_radius": radius, "target_phase": phase, "target_omega": omega}
+    angle = phase + omega * info["time"]
+    info["target"] = radius * jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+    state = state.replace(info=info)
+    return state.replace(info={**info, "tank_potential": env.potential(state)})
+
+
+def _scan(env, state, actions, batched=False):
+    """Jitted rollout of the given actions from ``state``; per-step records, on the host."""
+    return jax.device_get(jax.jit(lambda s, a: _scan_body(env, s, a, batched))(state, actions))
+
+
+def _fingertip(env) -> int:
+    return env.unwrapped.mj_model.geom("fingertip").id
+
+
+def _scan_body(env, state, actions, batched=False):
+    ee = _fingertip(env)
+    step = jax.vmap(env.step) if batched else env.step
+
+    def body(s, a):
+        n = step(s, a)
+        tank = n.info["tank"]
+        rec = dict(
+            ee=n.pipeline_state.geom_xpos[..., ee, :2],
+            qpos=n.pipeline_state.qpos,
+            energy=tank.energy,
+            energy_in=tank.energy_in,
+            energy_out=tank.energy_out,
+            depleted=tank.depleted,
+            reward=n.reward,
+            done=n.done,
+        )
+        return n, rec
+
+    return jax.lax.scan(body, state, actions)[1]
+
+
+def _distances(env, state, rec):
+    """``D_0 .. D_T`` recomputed in float64 from the end-effector positions and the target's
+    circle (radius, phase, omega in the initial state's info), shape ``(T + 1, ...)``."""
+    info = jax.device_get(state.info)
+    ee0 = np.asarray(state.pipeline_state.geom_xpos)[..., _fingertip(env), :2]
+    ee = np.concatenate([ee0[None], rec["ee"]], 0).astype(np.float64)
+    steps = np.arange(ee.shape[0]).reshape((-1,) + (1,) * (ee.ndim - 2))
+    t = np.asarray(info["time"], np.float64) + env.dt * steps
+    angle = np.asarray(info["target_phase"], np.float64) + np.asarray(info["target_omega"]) * t
+    target = np.asarray(info["target_radius"], np.float64)[..., None] * np.stack(
+        [np.cos(angle), np.sin(angle)], -1
+    )
+    return np.linalg.norm(ee - target, axis=-1)
+
+
+def _eq_4_6(d, e_in, e_out, energy, depleted, depleted_before):
+    """Eq. 4.6 with Algorithm 2's depletion step, from recorded quantities (Emax = 10)."""
+    task = -0.5 * d + 20.0 * (d < 0.05)
+    tank = e_in - e_out.sum(-1) - 5.0 * (1.0 - energy / 10.0)
+    penalty = np.where(depleted & ~depleted_before, -500.0, 0.0)
+    return np.where(depleted, task + penalty, task + tank)
 
 
 def test_energy_bookkeeping_matches_an_independent_recomputation():
@@ -282,40 +361,166 @@ def test_unbounded_and_pure_depletion_tanks_run():
             assert np.all(rec["tank"].energy_in == 0)
 
 
-def test_obstacle_drains_the_tank_without_energy_in():
+def test_obstacle_drains_the_tank_and_energy_in_follows_eq_3_7():
+    k, e0, e_max = 15.0, 9.0, 10.0
     env = envs.make(
         "reacher2d",
         num_obstacles=1,
         mode="inference",
         on_depletion="continue",
-        tank={"k": 15.0, "e0": 9.0},
+        tank={"k": k, "e0": e0},
     )
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))  # eager MJX reset is slower
-    data = state.pipeline_state
-    # A box just ahead of link 1 in its direction of rotation; target behind the arm.
+    # A box just ahead of link 1 in its direction of rotation; target behind the box.
+    box = np.array([[0.5, 0.25, 0.2]])
     state = state.replace(
-        pipeline_state=data.replace(mocap_pos=jnp.array([[0.5, 0.25, 0.2]])),
-        info={
-            **state.info,
-            # float32 as the step returns them: weakly typed inputs would retrace it once.
-            "target_radius": jnp.float32(1.0),
-            "target_omega": jnp.float32(0.0),
-            "target_phase": jnp.float32(math.pi / 2),
-        },
+        pipeline_state=state.pipeline_state.replace(mocap_pos=jnp.asarray(box, jnp.float32))
     )
-    step = jax.jit(env.step)
-    levels, q1 = [], []
-    for _ in range(30):
-        state = step(state, jnp.array([1.0, 0.0]))
-        levels.append(float(state.info["tank"].energy))
-        q1.append(float(state.pipeline_state.qpos[0]))
-    assert max(q1) < 0.35  # blocked by the box (free, it would pass pi/2)
-    assert levels[-1] < 9.0 - 10 * 0.5  # braking cost drains it
+    state = _retarget(env, state, 1.0, math.pi / 2)
+    rec = _scan(env, state, jnp.tile(jnp.array([1.0, 0.0]), (30, 1)))
+    q1 = rec["qpos"][:, 0]
+    assert q1.max() < 0.35  # blocked by the box (free, it would pass pi/2)
+    assert rec["energy"][-1] <= 0 and rec["depleted"][-1]  # braking against it drains it
+    # Eq. 3.7 recomputed from the recorded distances: E_in = clip(K (D_t - D_{t+1}), 0,
+    # Emax - drained), and nothing while the drained level is <= 0.
+    d = _distances(env, state, rec)
+    before = np.concatenate([[e0], rec["energy"][:-1]])
+    drained = before - rec["energy_out"].sum(-1)
+    expected = np.where(drained > 0, np.clip(k * (d[:-1] - d[1:]), 0, e_max - drained), 0.0)
+    np.testing.assert_allclose(rec["energy_in"], expected, atol=2e-5)
+    # Contact from MuJoCo C on the recorded poses (the reset pose first): within 1 mm of the
+    # box or pressed into it (MuJoCo's contacts are soft).
+    m = env.unwrapped.mj_model
+    data = mujoco.MjData(m)
+    data.mocap_pos[:] = box
+    arm, obstacle = [m.geom(g).id for g in ("link1", "link2", "fingertip")], m.geom("obstacle0").id
+    gap = []
+    for q in np.concatenate([np.asarray(state.pipeline_state.qpos)[None], rec["qpos"]]):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(m, data)
+        gap.append(min(mujoco.mj_geomDistance(m, data, a, obstacle, 1.0, None) for a in arm))
+    touching = np.asarray(gap) < 1e-3
+    assert not touching[0] and touching[-1] and touching[touching.argmax() :].all()
+    blocked = touching[:-1] & touching[1:]  # steps that start and end against the box
+    assert blocked.sum() >= 25
+    # Conclusion: the energy in is right by Eq. 3.7. With K = 15 it enters while D really
+    # decreases: about 0.21 J as the arm closes its 8.6 mm gap to the box and 0.07 J on the
+    # first blocked step, as the arm sinks 2.4 mm further into the soft contact. Afterwards
+    # it is pushed back, D stops decreasing and nothing enters, while braking at full torque
+    # costs 1 J a step. (An earlier version of this test moved the target without updating
+    # the stored V(S_0); the jump between the old and the new target then fed a spurious
+    # 1.0 J on the first step.)
+    e_in, e_out = rec["energy_in"], rec["energy_out"].sum(-1)
+    assert e_in[blocked].sum() < 0.02 * e_out[blocked].sum()
+    assert np.all(e_in[-20:] == 0)
+    assert e_in.sum() < 0.05 * e_out.sum()
     free = envs.make("reacher2d", mode="inference", on_depletion="continue")
     s, free_step = jax.jit(free.reset)(jax.random.PRNGKey(0)), jax.jit(free.step)
     for _ in range(30):
         s = free_step(s, jnp.array([1.0, 0.0]))
     assert float(s.pipeline_state.qpos[0]) > 1.0
+
+
+def _arm_obstacle_distance(m, data, qpos, mocap_pos):
+    """Least MuJoCo C signed distance between an arm geom and an obstacle (< 0: overlap)."""
+    data.qpos[:] = qpos
+    data.mocap_pos[:] = mocap_pos
+    mujoco.mj_kinematics(m, data)
+    arm = [m.geom(g).id for g in ("link1", "link2", "fingertip")]
+    boxes = [m.geom(f"obstacle{i}").id for i in range(len(mocap_pos))]
+    return min(mujoco.mj_geomDistance(m, data, a, b, 1.0, None) for a in arm for b in boxes)
+
+
+def test_obstacles_start_clear_of_the_arm():
+    env = Reacher2D(num_obstacles=3)
+    m, data = env.mj_model, mujoco.MjData(env.mj_model)
+    n = 2048
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+    qpos = np.asarray(states.pipeline_state.qpos)
+    mocap = np.asarray(states.pipeline_state.mocap_pos)
+    gaps = np.array([_arm_obstacle_distance(m, data, qpos[i], mocap[i]) for i in range(n)])
+    # The old rule (angle in [0.35, 2 pi - 0.35]) overlapped the arm in ~2.7% of resets.
+    assert gaps.min() > 0, f"{np.sum(gaps <= 0)} resets start with the arm in a box"
+    # MuJoCo finds no contact either (the arm and the boxes collide with each other only).
+    for i in np.argsort(gaps)[:20]:
+        data.qpos[:], data.mocap_pos[:] = qpos[i], mocap[i]
+        mujoco.mj_forward(m, data)
+        assert data.ncon == 0
+    # Boxes still come close to the arm and fill the allowed ring of radii.
+    radius = np.linalg.norm(mocap[..., :2], axis=-1)
+    assert gaps.min() < 0.1 and radius.min() < 0.4 and radius.max() > 1.45
+    np.testing.assert_allclose(mocap[..., 2], 0.2)
+    # The bound itself: boxes exactly at alpha_min(rho) (either side) miss the arm in every
+    # corner of the initial-pose box |q1|, |q2| <= 0.1, and they can come closer than the old
+    # 0.35 rad only where the radius allows it.
+    rho = np.linspace(0.35, 1.5, 24)
+    alpha = np.asarray(env.obstacle_min_angle(jnp.asarray(rho)))
+    assert np.all(np.diff(alpha) < 0) and alpha[-1] < 0.37 and alpha[0] > 0.9
+    for sign in (1, -1):
+        xy = rho[:, None] * np.stack([np.cos(sign * alpha), np.sin(sign * alpha)], -1)
+        for q in ((0.1, 0.1), (0.1, -0.1), (-0.1, 0.1), (-0.1, -0.1), (0.0, 0.0)):
+            for c in xy:
+                assert _arm_obstacle_distance(m, data, q, [[*c, 0.2]]) > 0
+    with pytest.raises(ValueError, match="init_qpos_noise"):
+        Reacher2D(num_obstacles=1, init_qpos_noise=1.5)
+
+
+def test_wrapped_reward_is_eq_4_6():
+    env, n, steps = envs.make("reacher2d"), 8, 40
+    reset = jax.jit(jax.vmap(env.reset))
+    run = jax.jit(lambda s, a: _scan_body(env, s, a, batched=True))
+
+    def check(state, rec):
+        d = _distances(env, state, rec)[1:]
+        depleted = rec["depleted"]
+        before = np.concatenate([np.zeros((1, n), bool), depleted[:-1]])
+        expected = _eq_4_6(d, rec["energy_in"], rec["energy_out"], rec["energy"], depleted, before)
+        np.testing.assert_allclose(rec["reward"], expected, atol=1e-4)
+        return d
+
+    # Random torques: the tank terms, both energy branches (an env may empty its tank).
+    state = reset(jax.random.split(jax.random.PRNGKey(2), n))
+    actions = jax.random.uniform(jax.random.PRNGKey(3), (steps, n, 2), minval=-1, maxval=1)
+    rec = jax.device_get(run(state, actions))
+    check(state, rec)
+    assert rec["energy_in"].max() > 0.05 and rec["energy_out"].max() > 0.05
+    # Target on the end effector, standing still, no torque: the +20 near term every step.
+    state = reset(jax.random.split(jax.random.PRNGKey(4), n))
+    ee = state.pipeline_state.geom_xpos[:, _fingertip(env), :2]
+    radius, phase = jnp.linalg.norm(ee, axis=-1), jnp.arctan2(ee[:, 1], ee[:, 0])
+    state = jax.vmap(lambda s, r, p: _retarget(env, s, r, p))(state, radius, phase)
+    rec = jax.device_get(run(state, jnp.zeros((steps, n, 2))))
+    d = check(state, rec)
+    assert np.all(d < 0.05) and not rec["depleted"].any()
+    assert np.all(rec["reward"] > 18)  # 20 - 0.5 D - 5 (1 - 7/10), nothing out
+    # The near term is the reacher's near_reward setting.
+    other = Reacher2D(near_reward=3.0)
+    one = jax.jit(other.step)(jax.tree.map(lambda x: x[0], state), jnp.zeros(2))
+    assert float(one.reward) == pytest.approx(3.0 - 0.5 * d[0, 0], abs=1e-5)
+
+
+def test_depletion_step_pays_the_penalty_once():
+    env = envs.make("reacher2d", tank={"e0": 0.05})  # learning mode
+    n = 4
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(6), n))
+    # Full positive torque turns the arm away from a target at -90 degrees: no energy in.
+    state = jax.vmap(lambda s: _retarget(env, s, 1.5, -math.pi / 2))(state)
+    rec = _scan(env, state, jnp.ones((12, n, 2)), batched=True)
+    d = _distances(env, state, rec)[1:]
+    depleted = rec["depleted"]
+    before = np.concatenate([np.zeros((1, n), bool), depleted[:-1]])
+    assert depleted[-1].all() and not depleted[0].all()
+    expected = _eq_4_6(d, rec["energy_in"], rec["energy_out"], rec["energy"], depleted, before)
+    np.testing.assert_allclose(rec["reward"], expected, atol=1e-4)
+    first = depleted.argmax(0)
+    for i in range(n):
+        t = first[i]
+        # On the emptying step: task reward - 500 (Algorithm 2), and the episode ends.
+        assert rec["reward"][t, i] == pytest.approx(-0.5 * d[t, i] - 500.0, abs=1e-4)
+        assert rec["done"][t, i] == 1 and not rec["done"][:t, i].any()
+        # Stepped on past the end without a reset, the penalty is not paid again.
+        assert np.sum(rec["reward"][:, i] < -400) == 1
+        np.testing.assert_allclose(rec["reward"][t + 1 :, i], -0.5 * d[t + 1 :, i], atol=1e-5)
 
 
 def test_1024_envs_200_steps_under_one_jit():
@@ -337,5 +542,10 @@ def test_registry_errors_list_what_exists():
         envs.make("reacher2d", tank={"e0": 20.0})
     with pytest.raises(ValueError, match="omega_max"):
         envs.make("reacher2d", omega_max=-1.0)
+    with pytest.raises(ValueError, match="near_reward"):
+        envs.make("reacher2d", near_reward=-1.0)
+    # The per-step near reward is not the tank's success bonus P (TankConfig.success_bonus).
+    with pytest.raises(ValueError, match="near_reward"):
+        envs.make("reacher2d", success_bonus=20.0)
     bare = envs.make("reacher2d", neb=False)
     assert bare.observation_size == 10 and not isinstance(bare, NEBWrapper)
