@@ -66,13 +66,26 @@ _OBSTACLE = (
 
 @dataclasses.dataclass(frozen=True)
 class Reacher2DConfig:
-    """Static settings of the reacher task (defaults: thesis Ch. 4, facts file)."""
+    """Static settings of the reacher task (defaults: thesis Ch. 4, facts file).
+
+    Attributes:
+      n_substeps: physics steps (RK4, 0.05 s) per control step.
+      target_radius: radius in m of the disc the target is drawn in.
+      omega_max: the target circles the base at omega ~ U(-omega_max, omega_max) rad/s.
+      success_distance: distance in m that counts as near (the +near_reward term, and the
+        first touch of the success rule).
+      near_reward: reward per step while nearer than success_distance (Eq. 4.6's +20); not
+        TankConfig.success_bonus.
+      distance_weight: weight of the -D term of the reward.
+      init_qpos_noise: initial joint angles ~ U(-x, x) rad.
+      init_qvel_noise: initial joint velocities ~ U(-x, x) rad/s.
+      num_obstacles: fixed boxes placed per episode clear of the arm (ISP demo, Fig. 4.9).
+    """
 
     n_substeps: int = 2
     target_radius: float = 1.5
     omega_max: float = 1.0
     success_distance: float = 0.05
-    # Per-step reward while D < success_distance (Eq. 4.6); not TankConfig.success_bonus.
     near_reward: float = 20.0
     distance_weight: float = 0.5
     init_qpos_noise: float = 0.1

@@ -5,6 +5,8 @@ tank, or the bare task with ``neb=False``. Overrides are task settings (fields o
 config dataclass), ``tank`` (a dict of :class:`nebjax.TankConfig` fields, short aliases
 allowed: ``k``, ``m``, ``emax``) and wrapper settings (``mode``, ``on_depletion``,
 ``augment_obs``, ``augment_reward``). Unknown names raise a ``ValueError`` listing what exists.
+
+A task's entry also owns its success rule (:mod:`envs.rules`), the one evaluation uses.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 from brax.envs.base import Env
 
+from envs.rules import ReachAndHold, SuccessRule
 from nebjax.tank import TankConfig
 from nebjax.wrapper import NEBWrapper
 
@@ -34,6 +37,9 @@ class EnvSpec:
     episode_length: int
     obs_slots: tuple[str, ...]
     success_terminates: bool = False
+    # (task config, episode length) -> the rule that decides a solved episode; None: no rule,
+    # so evaluation reports no success rate and --stop_when_solved is refused.
+    success_rule: Callable[[Any, int], SuccessRule] | None = None
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
@@ -54,6 +60,12 @@ def spec(name: str) -> EnvSpec:
     if name not in _REGISTRY:
         raise ValueError(f"unknown env {name!r}; registered envs: {', '.join(names())}")
     return _REGISTRY[name]
+
+
+def success_rule(name: str, task_config: Any, episode_length: int) -> SuccessRule | None:
+    """The task's success rule for these settings, or None when it has none."""
+    s = spec(name)
+    return None if s.success_rule is None else s.success_rule(task_config, episode_length)
 
 
 def tank_fields() -> list[str]:
@@ -127,6 +139,10 @@ def _register_builtin() -> None:
             ),
             episode_length=200,
             obs_slots=("energy", "energy_out", "energy_in"),
+            # Near the target by mid-episode (step 100 of 200), then within 0.1 m on average.
+            success_rule=lambda c, length: ReachAndHold(
+                reach_distance=c.success_distance, reach_by=length // 2, hold_distance=0.1
+            ),
         )
     )
 
