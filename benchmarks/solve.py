@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import shutil
 import statistics
 import subprocess
@@ -24,7 +23,8 @@ import tempfile
 import threading
 import time
 
-from benchmarks.common import write_json
+from benchmarks.common import summarize_result, write_json
+from train.result import read_outcome
 
 
 def start(
@@ -127,7 +127,8 @@ def finish(run: dict) -> dict:
         "seeds": seeds,
         "max_seconds": run["max_seconds"],
         "returncode": proc.returncode,
-        "stopped_by": stopped_by(output, proc.returncode),
+        # What ended it, as the command recorded it in metrics.jsonl ("error": it failed).
+        "stopped_by": read_outcome(keep) if proc.returncode == 0 else "error",
         "command_wall_seconds": wall,
         "logs": f"{os.path.basename(keep)}/ (next to the result file)",
     }
@@ -147,19 +148,6 @@ def finish(run: dict) -> dict:
         )
     )
     return result
-
-
-def stopped_by(output: str, returncode: int) -> str:
-    """What ended the run, from ``nebjax train``'s own last words: ``"solved"`` (enough seeds
-    reached the rate), ``"max_seconds"`` (the cap), ``"total_steps"`` (the step budget) or
-    ``"error"``."""
-    if returncode != 0:
-        return "error"
-    if "stopping: --max_seconds" in output:
-        return "max_seconds"
-    if re.search(r"^stopping: .* reached \d+% eval success", output, re.M):
-        return "solved"
-    return "total_steps"
 
 
 def _shown(cmd: list[str]) -> str:
@@ -251,9 +239,7 @@ def main(argv=None) -> int:
     }
     result = json.load(open(args.into))
     result["solve"] = section
-    from benchmarks.suite import summarize as suite_summary
-
-    result["summary"] = suite_summary(result)
+    result["summary"] = summarize_result(result)
     write_json(args.into, result)
     return 0
 

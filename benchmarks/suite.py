@@ -27,7 +27,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 from benchmarks import peers, solve, throughput, training
-from benchmarks.common import SECTIONS, device_info, versions, write_json
+from benchmarks.common import SECTIONS, device_info, summarize_result, versions, write_json
 from benchmarks.training import Setting
 
 PROFILES = {
@@ -77,52 +77,6 @@ PROFILES = {
 # (benchmarks/results/reacher2d-train-h100/metrics.jsonl, eval every 4.1M steps); seeds vary
 # (benchmarks/results/h100.json: 6.1M to over 9.6M). Used only for the CPU estimate.
 RECIPE_STEPS_TO_SOLVE = 8_192_000
-
-
-def summarize(result: dict) -> dict:
-    """Overhead ratios against the target, and nebjax / peer ratios, from the measured rows."""
-    out = {}
-    rows = result.get("throughput", [])
-    big = [r for r in rows if r["num_envs"] >= 4096 and "ratio_neb_over_task" in r]
-    if big:
-        worst = min(big, key=lambda r: r["ratio_neb_over_task"])
-        worst_aug = min(big, key=lambda r: r.get("ratio_neb_augmented_over_task", 1.0))
-        out["overhead_target"] = "neb / task >= 0.97 at >= 4096 envs"
-        out["overhead_worst_neb_over_task"] = worst["ratio_neb_over_task"]
-        out["overhead_worst_num_envs"] = worst["num_envs"]
-        out["overhead_worst_neb_augmented_over_task"] = worst_aug.get(
-            "ratio_neb_augmented_over_task"
-        )
-        out["overhead_target_met"] = worst["ratio_neb_over_task"] >= 0.97
-    rates = [
-        r["neb_augmented"]["env_steps_per_second"]
-        for r in rows
-        if "env_steps_per_second" in r.get("neb_augmented", {})
-    ]
-    p = result.get("peers", {})
-    if rates:
-        best = max(rates)
-        out["neb_env_steps_per_second_best"] = best
-        for name in ("mujoco_c", "gymnasium"):
-            if "env_steps_per_second" in p.get(name, {}):
-                out[f"neb_best_over_{name}"] = best / p[name]["env_steps_per_second"]
-    train = [r for r in result.get("training", []) if "env_steps_per_second" in r]
-    sb3 = p.get("sb3_ddpg", {})
-    if train and "env_steps_per_second" in sb3:
-        # Same ratio of gradient steps to env steps as SB3's (1:1), and the fastest setting.
-        same = [r for r in train if r["updates_per_step"] == r["num_envs"]]
-        if same:
-            out["train_1to1_over_sb3_env_steps"] = (
-                same[0]["env_steps_per_second"] / sb3["env_steps_per_second"]
-            )
-        fastest = max(train, key=lambda r: r["env_steps_per_second"])
-        out["train_fastest_over_sb3_env_steps"] = (
-            fastest["env_steps_per_second"] / sb3["env_steps_per_second"]
-        )
-        out["train_max_grad_steps_over_sb3"] = (
-            max(r["grad_steps_per_second"] for r in train) / sb3["grad_steps_per_second"]
-        )
-    return out
 
 
 def start_solve(out: str, env: str, solve_prof: dict, cap: float, slug: str) -> dict:
@@ -230,7 +184,7 @@ def main(argv=None) -> int:
     def save(key=None, value=None):
         if key:
             result[key] = value
-        result["summary"] = summarize(result)
+        result["summary"] = summarize_result(result)
         result["elapsed_seconds"] = t_prev + time.time() - t_start
         write_json(path, result)
 

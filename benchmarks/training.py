@@ -32,9 +32,9 @@ class Setting:
 
 def prepare(env: str, s: Setting, iterations: int, buffer: int = 1_000_000) -> dict:
     """Build one setting's run state and trace its jitted chunk (``lowered``)."""
-    from train.cli import RECIPES
     from train.ddpg import LearnerConfig
     from train.loop import TrainConfig, Trainer
+    from train.recipes import recipe as env_recipe
 
     steps = s.num_envs * iterations
     tc = TrainConfig(
@@ -45,7 +45,7 @@ def prepare(env: str, s: Setting, iterations: int, buffer: int = 1_000_000) -> d
         eval_every=0,
         checkpoint_every=0,
     )
-    recipe = dict(RECIPES.get(env, {}).get("learner", {}))
+    recipe = env_recipe(env)["learner"]
     recipe.update(
         updates_per_step=s.updates_per_step,
         batch_size=s.batch_size,

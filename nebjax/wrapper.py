@@ -156,8 +156,7 @@ class NEBWrapper(Wrapper):
             "tank/episode_energy_in": tank.total_energy_in,
             "tank/episode_min_energy": tank.min_energy,
             "tank/episode_max_energy": tank.max_energy,
-            "tank/episode_average_power": tank.total_energy_out
-            / (jnp.maximum(tank.steps, 1) * self.dt),
+            "tank/episode_average_power": tank.mean_power_out(self.dt),
         }
 
     @property
@@ -293,8 +292,10 @@ def with_tank(env: Env, **values) -> Env:
 
     The values may be traced, so this is how one program vmaps over a tank parameter
     (``nebjax train --sweep k=5,10,15``): call it inside the vmapped function with that run's
-    value. Validation of traced values is skipped; check them concretely beforehand
-    (e.g. ``dataclasses.replace(config, k=v)`` for each ``v``).
+    value. ``values`` are :class:`nebjax.TankConfig` field names (``feeding_coefficient``,
+    not the CLI alias ``k``). Validation of traced values is skipped; check them concretely
+    beforehand, e.g. ``dataclasses.replace(config, feeding_coefficient=v).validate()`` for
+    each ``v``.
     """
     if isinstance(env, NEBWrapper):
         new = copy.copy(env)

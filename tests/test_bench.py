@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from benchmarks import report, solve, suite
+from benchmarks import common, report, solve, suite
 from train.loop import TrainConfig
 
 
@@ -109,7 +109,7 @@ def _result(ratio_at_4096: float) -> dict:
         "started": "now",
         "throughput": [row],
     }
-    r["summary"] = suite.summarize(r)
+    r["summary"] = common.summarize_result(r)
     return r
 
 

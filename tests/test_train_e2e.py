@@ -95,7 +95,7 @@ def test_bad_flags_fail_before_compile_naming_the_flag(argv, flag, tmp_path):
         )
 
 
-def test_sharded_over_four_cpu_devices_matches_one_device():
+def test_sharded_over_four_cpu_devices_matches_one_device_and_places_by_role():
     code = r"""
 import jax, numpy as np
 from train.loop import Trainer, TrainConfig, make_mesh
@@ -111,6 +111,18 @@ assert b.buffer.data.obs.sharding.spec[0] == "data"
 assert float(sb["max_energy"]) <= 10.0
 for x, y in zip(jax.tree.leaves(a.agent), jax.tree.leaves(b.agent)):
     np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-5)
+# Placement by role, not by shape: with 256 envs and 256-wide layers, weights whose leading
+# size is 256 stay replicated; every env and buffer leaf is split.
+c = TrainConfig(num_envs=256, total_steps=256, log_every=256, eval_every=0, checkpoint_every=0)
+l = LearnerConfig(batch_size=8, buffer_capacity=512, actor_hidden=(256,), critic_hidden=(256,))
+t = Trainer(c, l, mesh=make_mesh())
+for state in (t.init_runs(), t.chunk_fn()(t.init_runs())[0]):
+    agent = jax.tree.leaves(state.agent)
+    assert any(x.shape[0] == 256 for x in agent)
+    assert all(x.sharding.is_fully_replicated for x in agent)
+    for x in jax.tree.leaves((state.env_state, state.buffer.data, state.noise)):
+        assert x.size == 0 or x.sharding.spec[0] == "data", (x.shape, x.sharding)
+    assert state.buffer.position.sharding.is_fully_replicated
 print("ok")
 """
     env = dict(
@@ -157,10 +169,10 @@ def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, mo
         main(["eval", str(out), "--plot_seed", "2"])
 
 
-def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch, capsys):
-    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved; the
-    benchmark reads what ended the run from what the command prints."""
-    from benchmarks import solve
+def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
+    """``--solved_seeds 1`` of 2: stops when seed 0 solves, seed 1 still unsolved; the run
+    records what ended it on its last metrics row, where the benchmark reads it."""
+    from train.result import read_outcome
 
     first = jax.random.split(jax.random.PRNGKey(10_000), 2)[0]  # seed 0's eval key (seed + 1e4)
 
@@ -179,15 +191,15 @@ def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch, capsys):
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
     assert [r["step"] for r in rows] == [8, 16]
     assert rows[-1]["solved_wall_time"] == [rows[-1]["eval_wall_time"], None]
-    assert solve.stopped_by(capsys.readouterr().out, 0) == "solved"
+    assert read_outcome(str(out)) == "solved" and rows[-1]["stopped_by"] == "solved"
     shutil.rmtree(out)
     assert main(base) == 0  # every seed (the default) never happens: runs to --total_steps
     assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 48
-    assert solve.stopped_by(capsys.readouterr().out, 0) == "total_steps"
+    assert read_outcome(str(out)) == "total_steps"
     shutil.rmtree(out)
     assert main([*base, "--max_seconds", "1e-9"]) == 0  # out of time after the first chunk
     assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 8
-    assert solve.stopped_by(capsys.readouterr().out, 0) == "max_seconds"
+    assert read_outcome(str(out)) == "max_seconds"
     with pytest.raises(SystemExit, match="solved_seeds"):
         main([*base, "--solved_seeds", "3"])
 

@@ -1,4 +1,10 @@
-"""Orbax checkpoints of a whole run's state; writes are atomic (temporary dir + rename)."""
+"""Orbax checkpoints of a run; writes are atomic (temporary dir + rename).
+
+Each checkpoint holds two items: ``state``, the whole run state (what ``--resume`` needs),
+and ``params``, the actor's and critic's parameters alone (what evaluation and a teacher
+need). :func:`restore_params` reads only the latter, so a policy loads into an env whose
+state has other shapes (more obstacles, another number of envs).
+"""
 
 from __future__ import annotations
 
@@ -24,11 +30,31 @@ def _nonempty(state: Any) -> dict[str, Any]:
     return {f"leaf{i:05d}": x for i, x in enumerate(leaves) if x.size > 0}
 
 
+def _abstract(like: Any) -> Any:
+    """Shapes, dtypes and shardings of ``like``: concrete arrays or ``jax.eval_shape`` output
+    (placed on the first device)."""
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+
+    def one(x):
+        sharding = getattr(x, "sharding", None) or device
+        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding)
+
+    return jax.tree.map(one, like)
+
+
 def save(run_dir: str, step: int, state: Any) -> None:
-    """Save ``state`` as checkpoint ``step``. Orbax writes to a temporary directory and
-    renames it when complete, so an interrupted write leaves no checkpoint that loads."""
+    """Save ``state`` (a :class:`train.loop.LoopState`) as checkpoint ``step``. Orbax writes
+    to a temporary directory and renames it when complete, so an interrupted write leaves no
+    checkpoint that loads."""
+    params = {"actor": state.agent.actor, "critic": state.agent.critic}
     with manager(run_dir) as mngr:
-        mngr.save(step, args=ocp.args.StandardSave(_nonempty(state)))
+        mngr.save(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_nonempty(state)),
+                params=ocp.args.StandardSave(params),
+            ),
+        )
         mngr.wait_until_finished()
 
 
@@ -37,14 +63,29 @@ def latest_step(run_dir: str) -> int | None:
         return mngr.latest_step()
 
 
+def _step(mngr: ocp.CheckpointManager, run_dir: str, step: int | None) -> int:
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise FileNotFoundError(f"no checkpoint under {run_dir}/checkpoints")
+    return step
+
+
 def restore(run_dir: str, like: Any, step: int | None = None) -> tuple[int, Any]:
-    """The latest (or given) checkpoint, restored into the structure and sharding of ``like``."""
+    """The latest (or given) checkpoint's whole state, in the structure and sharding of
+    ``like``."""
     with manager(run_dir) as mngr:
-        step = mngr.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError(f"no checkpoint under {run_dir}/checkpoints")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _nonempty(like))
-        loaded = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+        step = _step(mngr, run_dir, step)
+        abstract = ocp.args.StandardRestore(_abstract(_nonempty(like)))
+        loaded = mngr.restore(step, args=ocp.args.Composite(state=abstract))["state"]
     leaves, treedef = jax.tree.flatten(like)
     leaves = [loaded.get(f"leaf{i:05d}", x) for i, x in enumerate(leaves)]
     return step, jax.tree.unflatten(treedef, leaves)
+
+
+def restore_params(run_dir: str, like: dict, step: int | None = None) -> tuple[int, dict]:
+    """The latest (or given) checkpoint's ``{"actor": ..., "critic": ...}`` parameters, in the
+    structure of ``like`` (arrays or ``jax.eval_shape`` output)."""
+    with manager(run_dir) as mngr:
+        step = _step(mngr, run_dir, step)
+        abstract = ocp.args.StandardRestore(_abstract(like))
+        return step, mngr.restore(step, args=ocp.args.Composite(params=abstract))["params"]

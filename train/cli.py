@@ -11,8 +11,11 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import inspect
 import json
 import os
+import re
+import shutil
 import sys
 import time
 import typing
@@ -25,33 +28,24 @@ from nebjax.tank import TankConfig
 from train import PROCESS_START
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
+from train.recipes import fit_intervals, recipe
+from train.result import SolveTracker
 
-# Per-env training recipes applied under the user's flags. The reacher's is Table 4.2 with
-# two changes measured on an H100 (benchmarks/results/reacher2d-train-h100*): at 1024 envs and
-# 16 updates per step, actor lr 1e-3 saturates the tanh actor at +-1 (every episode depletes),
-# 1e-4 learns; rewards are scaled by 0.1 and tau is 0.005.
-RECIPES = {
-    "reacher2d": {
-        "train": {
-            "num_envs": 1024,
-            "total_steps": 12_288_000,
-            "log_every": 204_800,
-            "eval_every": 4_096_000,
-            "checkpoint_every": 4_096_000,
-        },
-        "learner": {
-            "actor_lr": 1e-4,
-            "batch_size": 512,
-            "updates_per_step": 16,
-            "tau": 0.005,
-            "reward_scale": 0.1,
-            "noise_scale": 0.2,
-            "noise_final_scale": 0.05,
-            "noise_decay_steps": 20_000,
-            "buffer_capacity": 2_048_000,
-        },
-    }
-}
+# What `nebjax train` writes into a run directory (a fresh run over an old one removes these).
+RUN_OUTPUTS = (
+    "config.json",
+    "metrics.jsonl",
+    "metrics.csv",
+    "checkpoints",
+    "return.png",
+    "tank.png",
+    "eval.json",
+    "eval_obstacles.json",
+    "eval_rollout.png",
+    "eval_obstacles_rollout.png",
+)
+# Tank fields that are not flags (a function, not a value).
+_TANK_NOT_FLAGS = ("feeding",)
 
 
 def _parse_value(text: str, kind: type, flag: str):
@@ -113,8 +107,9 @@ def parse_overrides(pairs: list[tuple[str, str]], env_name: str) -> tuple[dict, 
             values[key] = _parse_value(value, types[key], flag)
         elif name.startswith("tank."):
             key = TANK_ALIASES.get(name.split(".", 1)[1], name.split(".", 1)[1])
-            if key not in tank_types or key in ("feeding",):
-                known = sorted(k for k in tank_types if k != "feeding") + sorted(TANK_ALIASES)
+            if key not in tank_types or key in _TANK_NOT_FLAGS:
+                known = sorted(k for k in tank_types if k not in _TANK_NOT_FLAGS)
+                known += sorted(TANK_ALIASES)
                 raise SystemExit(f"nebjax: error: unknown flag {flag}; tank flags: {known}")
             tank[key] = _parse_value(value, tank_types[key], flag)
         elif name in train_types:
@@ -187,45 +182,191 @@ def _run_start() -> float:
     return start
 
 
-def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
-    run_dir = args.resume or args.out
-    saved = None
+def _attribute_docs(cls) -> dict[str, str]:
+    """First sentence of each field's entry in the class docstring's ``Attributes:`` section."""
+    docs, current, inside = {}, [], False
+    for line in (inspect.getdoc(cls) or "").splitlines():
+        if line.strip() == "Attributes:":
+            inside = True
+            continue
+        if not inside:
+            continue
+        entry = re.match(r"^  (\w+(?:, \w+)*): (.*)$", line)
+        if entry:
+            current = entry.group(1).split(", ")
+            for name in current:
+                docs[name] = entry.group(2).strip()
+        elif line.startswith("    ") and current:
+            for name in current:
+                docs[name] += " " + line.strip()
+        elif line.strip():
+            break
+    return {k: _first_sentence(v) for k, v in docs.items()}
+
+
+def _first_sentence(text: str) -> str:
+    """Up to the first ``;`` or sentence end ("Eq. 3.1" is not one), without reST markup."""
+    text = re.sub(r":\w+:`~?(?:[\w.]+\.)?(\w+)`", r"\1", text).replace("``", "")
+    return re.split(r";\s|(?<=[\w)\]])\.\s+(?=[A-Z(])", text, maxsplit=1)[0].rstrip(".")
+
+
+def _help_group(title: str, prefix: str, cls, defaults: dict, marks: dict | None = None) -> str:
+    docs = _attribute_docs(cls)
+    lines = [f"{title}:"]
+    for f in dataclasses.fields(cls):
+        if f.name in _TANK_NOT_FLAGS and cls is TankConfig:
+            continue
+        value = defaults.get(f.name)
+        shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+        mark = (marks or {}).get(f.name, "")
+        flag = f"  --{prefix}{f.name} {shown!s}{mark}"
+        lines.append(f"{flag:<44s}  {docs.get(f.name, '')}".rstrip())
+    return "\n".join(lines)
+
+
+def train_help(env_name: str) -> str:
+    """``nebjax train --help``: every flag with its default for this env and a description."""
+    spec = envs.spec(env_name)
+    r = recipe(env_name)
+    marks = lambda d: {k: " (recipe)" for k in d}
+    run_defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    run_defaults.update(r["train"], env=env_name)
+    learner_defaults = {f.name: f.default for f in dataclasses.fields(LearnerConfig)}
+    learner_defaults.update(r["learner"])
+    tank_defaults = {f.name: getattr(spec.tank, f.name) for f in dataclasses.fields(TankConfig)}
+    env_defaults = {f.name: f.default for f in dataclasses.fields(spec.task_config)}
+    aliases = ", ".join(f"--tank.{a} = --tank.{n}" for a, n in TANK_ALIASES.items())
+    parts = [
+        "usage: nebjax train [--env NAME] [--out DIR | --resume DIR] [--FLAG VALUE ...]",
+        "",
+        f"Train DDPG on an NEB env. Defaults below are those of --env {env_name} (its recipe "
+        "where marked); `nebjax train --env NAME --help` shows another env's. Values are "
+        "given as --flag value or --flag=value; every value is checked before anything "
+        "compiles. Intervals you do not set shrink to fit a shorter run.",
+        "",
+        "command:",
+        f"  {'--out DIR':<44s}run directory (default: a new runs/<date-time>, linked from "
+        "runs/latest)",
+        f"  {'--resume DIR':<44s}continue the run in DIR (flags given replace its config)",
+        f"  {'--overwrite':<44s}replace the run already in --out DIR",
+        f"  {'--devices N':<44s}use only the first N devices",
+        f"  {'--quiet':<44s}no progress bar",
+        "",
+        _help_group("run", "", TrainConfig, run_defaults, marks(r["train"])),
+        "",
+        _help_group("learner", "learner.", LearnerConfig, learner_defaults, marks(r["learner"])),
+        "",
+        _help_group(f"tank (preset of {env_name}; {aliases})", "tank.", TankConfig, tank_defaults),
+        "",
+        _help_group(f"env {env_name}", "env.", spec.task_config, env_defaults),
+    ]
+    return "\n".join(parts)
+
+
+def _has_run(path: str) -> list[str]:
+    """The nebjax outputs already in ``path``."""
+    return [n for n in RUN_OUTPUTS if os.path.exists(os.path.join(path, n))]
+
+
+def _new_run_dir(root: str = "runs") -> str:
+    """A fresh ``runs/<date-time>`` directory, and ``runs/latest`` pointing at it."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path, i = os.path.join(root, stamp), 1
+    while os.path.exists(path):
+        path, i = os.path.join(root, f"{stamp}-{i}"), i + 1
+    os.makedirs(path)
+    latest = os.path.join(root, "latest")
+    if os.path.islink(latest) or not os.path.exists(latest):
+        tmp = f"{latest}.tmp{os.getpid()}"
+        os.symlink(os.path.basename(path), tmp)
+        os.replace(tmp, latest)
+    return path
+
+
+def _prepare_run_dir(args: argparse.Namespace) -> str:
+    """Where this run writes: ``--resume DIR``; else ``--out DIR``, which must not hold a run
+    unless ``--overwrite`` clears it; else a new ``runs/<date-time>``."""
     if args.resume:
-        path = os.path.join(args.resume, "config.json")
-        if not os.path.exists(path):
-            raise SystemExit(f"nebjax: error: --resume {args.resume}: no config.json there")
-        saved = json.load(open(path))
+        return args.resume
+    if args.out is None:
+        return _new_run_dir()
+    found = _has_run(args.out)
+    if found and not args.overwrite:
+        raise SystemExit(
+            f"nebjax: error: --out {args.out} already holds a run ({', '.join(found)}). "
+            f"Continue it with --resume {args.out}, choose another --out, or pass "
+            "--overwrite to replace it"
+        )
+    for name in found:
+        path = os.path.join(args.out, name)
+        shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
+    os.makedirs(args.out, exist_ok=True)
+    return args.out
+
+
+def _load_config(run_dir: str, flag: str) -> dict:
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise SystemExit(f"nebjax: error: {flag}{run_dir}: no config.json there (not a run dir)")
+    with open(path) as f:
+        return json.load(f)
+
+
+def _tuples(learner: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in learner.items()}
+
+
+def _atomic_json(path: str, value) -> None:
+    with open(path + ".tmp", "w") as f:
+        json.dump(value, f, indent=2, default=str)
+    os.replace(path + ".tmp", path)
+
+
+def resolve_train_flags(rest: list[str], saved: dict | None) -> tuple[dict, ...]:
+    """The run's train, learner, tank and env settings: recipe (or the resumed run's config)
+    under the user's flags, intervals fitted to the run. Returns them and the fit's notes."""
     pairs = _pairs(rest)
-    env_name = dict((f[2:], v) for f, v in pairs).get(
-        "env", saved["train"]["env"] if saved else "reacher2d"
-    )
+    given = dict((f[2:].replace("-", "_"), v) for f, v in pairs)
+    env_name = given.get("env", saved["train"]["env"] if saved else "reacher2d")
     if env_name not in envs.names():
         raise SystemExit(
             f"nebjax: error: --env: unknown env {env_name!r}; registered: {envs.names()}"
         )
     train, learner, tank, env = parse_overrides(pairs, env_name)
-    recipe = RECIPES.get(env_name, {}) if not saved else {}
-    train = {**recipe.get("train", {}), "env": env_name, **train}
-    learner = {**recipe.get("learner", {}), **learner}
     if saved:
+        explicit = set(saved["train"]) | set(train)
         train = {**saved["train"], **train}
         learner = {**saved["learner"], **learner}
         tank = {**saved["tank"], **tank}
         env = {**saved["env"], **env}
-    if "learner" in train:
-        train.pop("learner")
-    learner = {k: tuple(v) if isinstance(v, list) else v for k, v in learner.items()}
+    else:
+        r = recipe(env_name)
+        explicit = set(train)
+        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+        train = {**defaults, **r["train"], **train, "env": env_name}
+        learner = {**r["learner"], **learner}
+    train, notes = fit_intervals(train, explicit)
+    return train, _tuples(learner), tank, env, notes
+
+
+def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
+    saved = _load_config(args.resume, "--resume ") if args.resume else None
+    if args.help:
+        env_name = dict(_pairs(rest)).get("--env", saved["train"]["env"] if saved else None)
+        print(train_help(env_name or "reacher2d"))
+        return 0
+    train, learner, tank, env, notes = resolve_train_flags(rest, saved)
     tc, lc = build_configs(train, learner, tank, env)
-    os.makedirs(run_dir, exist_ok=True)
+    run_dir = _prepare_run_dir(args)
+    if notes:
+        print(f"nebjax: fitted to this run's {tc.total_steps} steps: {'; '.join(notes)}")
     record = {
         "train": dataclasses.asdict(tc),
         "learner": dataclasses.asdict(lc),
         "tank": tank,
         "env": env,
     }
-    with open(os.path.join(run_dir, "config.json.tmp"), "w") as f:
-        json.dump(record, f, indent=2, default=str)
-    os.replace(os.path.join(run_dir, "config.json.tmp"), os.path.join(run_dir, "config.json"))
+    _atomic_json(os.path.join(run_dir, "config.json"), record)
 
     import jax  # deferred: argument errors come before JAX starts
     from tqdm import tqdm
@@ -245,8 +386,6 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     if args.resume and checkpoint.latest_step(run_dir) is not None:
         step, state = checkpoint.restore(run_dir, state)
         start_chunk = step // tc.log_every
-    elif not args.resume and os.path.exists(os.path.join(run_dir, "metrics.jsonl")):
-        os.remove(os.path.join(run_dir, "metrics.jsonl"))
     chunk = trainer.chunk_fn()
     evaluate = trainer.evaluate_fn()
     eval_key = jax.random.PRNGKey(tc.seed + 10_000)
@@ -259,7 +398,8 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         disable=args.quiet,
         mininterval=1.0,
     )
-    solved_at = np.full(tc.runs, np.nan)  # per run: first eval at >= solve_rate success
+    tracker = SolveTracker(tc.runs, tc.solve_rate, tc.solved_seeds)
+    print(f"run dir: {run_dir}")
     for i in range(start_chunk, tc.num_chunks):
         t0 = time.time()
         state, stats = chunk(state)
@@ -284,16 +424,18 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
             row["eval_wall_time"] = time.time() - t_start  # this evaluation included
-            rate = np.atleast_1d(np.asarray(ev["eval/success_rate"]))
-            newly = np.isnan(solved_at) & (rate >= tc.solve_rate)
-            solved_at[newly] = row["eval_wall_time"]
-            if newly.any():
-                row["solved_wall_time"] = [None if np.isnan(x) else float(x) for x in solved_at]
-        _write_metrics(run_dir, [row])
+            if "eval/success_rate" in ev and tracker.update(
+                ev["eval/success_rate"], row["eval_wall_time"]
+            ):
+                row["solved_wall_time"] = tracker.times()
         out_of_time = bool(tc.max_seconds) and time.time() - t_start > tc.max_seconds
-        enough = tc.solved_seeds or tc.runs
-        all_solved = tc.stop_when_solved and (~np.isnan(solved_at)).sum() >= enough
-        last = i == tc.num_chunks - 1 or out_of_time or all_solved
+        solved = tc.stop_when_solved and tracker.done
+        last = i == tc.num_chunks - 1 or out_of_time or solved
+        if last:
+            row["stopped_by"] = (
+                "solved" if solved else "max_seconds" if out_of_time else ("total_steps")
+            )
+        _write_metrics(run_dir, [row])
         if tc.checkpoint_every and steps % tc.checkpoint_every == 0 or last:
             checkpoint.save(run_dir, steps, state)
         ret = row["return"] if tc.runs == 1 else float(np.mean(row["return"]))
@@ -309,37 +451,35 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         if out_of_time:
             print(f"stopping: --max_seconds {tc.max_seconds} reached at step {steps}")
             break
-        if all_solved:
+        if solved:
+            enough = tc.solved_seeds or tc.runs
             who = "every run" if enough == tc.runs else f"{enough} of {tc.runs} runs"
             print(f"stopping: {who} reached {tc.solve_rate:.0%} eval success (step {steps})")
             break
     bar.close()
     emax = max(float(trainer.tank_for(v).e_max) for v in tc.sweep_values or (None,))
     plots.training_plots(run_dir, emax=emax)
-    solved = [f"{x:.1f}s" if not np.isnan(x) else "not solved" for x in solved_at]
+    times = [f"{x:.1f}s" if x is not None else "not solved" for x in tracker.times()]
     print(
         f"run dir: {run_dir}  wall time {time.time() - t_start:.1f}s  "
-        f"time to {tc.solve_rate:.0%} eval success: {', '.join(solved)}"
+        f"time to {tc.solve_rate:.0%} eval success: {', '.join(times)}"
     )
     return 0
 
 
 def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
-    path = os.path.join(args.run_dir, "config.json")
-    if not os.path.exists(path):
-        raise SystemExit(f"nebjax: error: {args.run_dir}: no config.json (not a run dir)")
-    saved = json.load(open(path))
+    saved = _load_config(args.run_dir, "")
     env = dict(saved["env"])
     if args.obstacles:
         env["num_obstacles"] = args.obstacles
     train = {**saved["train"], "eval_envs": args.episodes}
-    learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
-    tc, lc = build_configs(train, learner, saved["tank"], env)
+    tc, lc = build_configs(train, _tuples(saved["learner"]), saved["tank"], env)
     seeds = tc.runs  # every vmapped run: seeds x swept values
     if not 0 <= args.plot_seed < seeds:
         raise SystemExit(f"nebjax: error: --plot_seed {args.plot_seed}: the run has {seeds} runs")
 
     import jax
+    import jax.numpy as jnp
 
     from train import checkpoint, plots
     from train.loop import Trainer
@@ -347,30 +487,33 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     trainer = Trainer(tc, lc, tank=saved["tank"] or None, env_overrides=env)
     if checkpoint.latest_step(args.run_dir) is None:
         raise SystemExit(f"nebjax: error: {args.run_dir}: no checkpoint to evaluate")
-    step, state = checkpoint.restore(args.run_dir, trainer.init_runs())
+    # Only the policy: the training state's shapes depend on the env settings changed here.
+    step, params = checkpoint.restore_params(args.run_dir, trainer.params_like())
+    actor = params["actor"]
+    sweep = trainer.run_sweep_values()
+    sweep = None if sweep is None else jnp.asarray(sweep if seeds > 1 else sweep[0])
     key = jax.random.PRNGKey(args.seed)
     keys = key if seeds == 1 else jax.random.split(key, seeds)
-    ev = jax.device_get(trainer.evaluate_fn()(state.agent.actor, keys, state.sweep))
+    ev = jax.device_get(trainer.evaluate_fn()(actor, keys, sweep))
     out = {k: float(v) if seeds == 1 else [float(x) for x in v] for k, v in ev.items()}
     if seeds > 1:  # one value per seed, and their mean
         out.update({f"{k}/mean": float(np.mean(v)) for k, v in ev.items()})
+    if trainer.success_rule is None:
+        out["note"] = f"{tc.env} has no success rule: no success rate"
     out.update(step=step, episodes=args.episodes, obstacles=args.obstacles, seeds=seeds)
     if tc.sweep:
         out["sweep"] = {tc.sweep_field: [float(v) for v in trainer.run_sweep_values()]}
     name = f"eval{'_obstacles' if args.obstacles else ''}.json"
-    with open(os.path.join(args.run_dir, name + ".tmp"), "w") as f:
-        json.dump(out, f, indent=2)
-    os.replace(os.path.join(args.run_dir, name + ".tmp"), os.path.join(args.run_dir, name))
-    actor = state.agent.actor
+    _atomic_json(os.path.join(args.run_dir, name), out)
     if seeds > 1:
         actor = jax.tree.map(lambda x: x[args.plot_seed], actor)
-    sweep = None if state.sweep is None else float(np.atleast_1d(state.sweep)[args.plot_seed])
+    value = None if sweep is None else float(np.atleast_1d(sweep)[args.plot_seed])
     plots.rollout_plot(
         trainer,
         actor,
         os.path.join(args.run_dir, name.replace(".json", "_rollout.png")),
         seed=args.seed,
-        sweep=sweep,
+        sweep=value,
     )
     print(json.dumps(out, indent=2))
     return 0
@@ -396,12 +539,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="nebjax", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_train = sub.add_parser(
-        "train", help="train DDPG on an NEB env (flags: --num_envs, --learner.*, --tank.*, --env.*)"
+        "train",
+        add_help=False,
+        help="train DDPG on an NEB env (nebjax train --help lists every flag)",
     )
-    p_train.add_argument("--out", default="runs/latest", help="run directory")
-    p_train.add_argument("--resume", default=None, help="continue the run in this directory")
-    p_train.add_argument("--devices", type=int, default=None, help="use only the first N devices")
-    p_train.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_train.add_argument("-h", "--help", action="store_true")
+    p_train.add_argument("--out", default=None)
+    p_train.add_argument("--resume", default=None)
+    p_train.add_argument("--overwrite", action="store_true")
+    p_train.add_argument("--devices", type=int, default=None)
+    p_train.add_argument("--quiet", action="store_true")
     p_eval = sub.add_parser("eval", help="roll out a trained policy in inference mode")
     p_eval.add_argument("run_dir")
     p_eval.add_argument("--episodes", type=int, default=1000)

@@ -30,6 +30,7 @@ class LearnerConfig:
       warmup_steps: env steps (per env) of uniform random actions before learning.
       noise: ``"gaussian"`` or ``"ou"`` (Ornstein-Uhlenbeck) exploration, per env.
       noise_scale: standard deviation of the noise (OU: of its stationary law).
+      noise_final_scale: the noise scale at the end of the decay.
       noise_decay_steps: linear decay of the scale to ``noise_final_scale`` over this many
         env steps (per env); 0 keeps it constant.
       ou_theta: OU mean-reversion rate per step.

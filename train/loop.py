@@ -36,6 +36,24 @@ class TrainConfig:
     """What to train, how long, and how often to log, evaluate and checkpoint.
 
     Step counts are env steps summed over the parallel envs.
+
+    Attributes:
+      env: registered task to train on (``nebjax envs`` lists them).
+      num_envs: parallel envs stepped together in one iteration.
+      total_steps: env steps to train for, per run.
+      seed: PRNG seed of the first run.
+      seeds: independent runs vmapped in one program (seeds seed, seed+1, ...).
+      log_every: env steps per logged chunk (one jitted scan of iterations).
+      eval_every: env steps between inference evaluations; 0: never.
+      eval_envs: episodes per evaluation.
+      checkpoint_every: env steps between checkpoints; 0: only at the end.
+      episode_length: steps per episode; 0: the env's registered length.
+      max_seconds: stop (checkpoint, plots) after the chunk that passes this; 0: off.
+      solve_rate: eval success rate that counts as solved (time-to-solve).
+      stop_when_solved: stop once ``solved_seeds`` runs have reached ``solve_rate``.
+      solved_seeds: with stop_when_solved, how many runs must have solved; 0: all.
+      sweep: ``FIELD=V1,V2,...``: one vmapped run per value (x seeds) of a traced tank
+        field, e.g. ``k=5,15``.
     """
 
     env: str = "reacher2d"
@@ -47,12 +65,11 @@ class TrainConfig:
     eval_every: int = 512_000
     eval_envs: int = 1000
     checkpoint_every: int = 512_000
-    episode_length: int = 0  # 0: the env's registered length
-    max_seconds: float = 0.0  # stop (checkpoint, plots) after the chunk that passes this; 0: off
-    solve_rate: float = 0.9  # eval success rate that counts as solved (time-to-solve)
-    stop_when_solved: bool = False  # stop once `solved_seeds` seeds have reached solve_rate
-    solved_seeds: int = 0  # with stop_when_solved: how many runs must have solved; 0: all
-    # "FIELD=V1,V2,...": one vmapped run per value (x seeds) of a traced tank field, e.g. k=5,15
+    episode_length: int = 0
+    max_seconds: float = 0.0
+    solve_rate: float = 0.9
+    stop_when_solved: bool = False
+    solved_seeds: int = 0
     sweep: str = ""
 
     def __post_init__(self):
@@ -66,6 +83,11 @@ class TrainConfig:
             raise ValueError(f"--solve_rate must be in (0, 1], got {self.solve_rate}")
         if self.stop_when_solved and not self.eval_every:
             raise ValueError("--stop_when_solved needs --eval_every > 0 (solved is an eval result)")
+        if self.stop_when_solved and envs.spec(self.env).success_rule is None:
+            raise ValueError(
+                f"--stop_when_solved: env {self.env!r} has no success rule, so its evaluation "
+                "reports no success rate to stop on"
+            )
         self.sweep_values  # noqa: B018 (parses and validates --sweep)
         if not 0 <= self.solved_seeds <= self.runs:
             raise ValueError(
@@ -144,7 +166,6 @@ STAT_KEYS = (
     "return_sum",
     "length_sum",
     "depleted",
-    "success_episodes",
     "episode_energy_out_sum",
     "episode_max_energy_sum",
     "truncated",
@@ -186,6 +207,9 @@ class Trainer:
             dataclasses.replace(self.neb_env.tank, **{config.sweep_field: value}).validate(
                 self.neb_env.num_actuators
             )
+        self.success_rule = envs.success_rule(
+            config.env, self.eval_env.unwrapped.config, self.episode_length
+        )
         self.obs_size = self.neb_env.observation_size
         self.action_size = self.neb_env.action_size
         self.ddpg = DDPG(learner, self.obs_size, self.action_size)
@@ -222,6 +246,19 @@ class Trainer:
         """Each run's swept value (value-major: ``seeds`` runs per value), or None."""
         values = self.config.sweep_values
         return np.repeat(np.asarray(values, np.float32), self.config.seeds) if values else None
+
+    def params_like(self) -> dict:
+        """Shapes of a checkpoint's ``params`` item (``{"actor", "critic"}``, stacked over
+        runs when there are several), without building any state."""
+
+        def params(key):
+            agent = self.ddpg.init(key)
+            return {"actor": agent.actor, "critic": agent.critic}
+
+        key = jax.ShapeDtypeStruct((2,), jnp.uint32)
+        if self.config.runs > 1:
+            params, key = jax.vmap(params), jax.ShapeDtypeStruct((self.config.runs, 2), jnp.uint32)
+        return jax.eval_shape(params, key)
 
     def init(self, key: jax.Array, sweep: jax.Array | None = None) -> LoopState:
         k_agent, k_env, k_run = jax.random.split(key, 3)
@@ -265,21 +302,35 @@ class Trainer:
         return self.shard(state)
 
     def shard(self, state: LoopState) -> LoopState:
-        """Put env and buffer leaves on the mesh's ``data`` axis, the rest replicated."""
+        """Place each part of the state by its role: the envs (their states, exploration noise
+        and returns) and the replay buffer's transitions are split along the mesh's ``data``
+        axis; parameters, optimiser states, keys and counters are replicated."""
         if self.mesh is None:
             return state
-        batched = self.config.runs > 1
-        sizes = {self.config.num_envs, self.learner.buffer_capacity}
+        axis = 1 if self.config.runs > 1 else 0  # a leading run axis is never split
 
-        def place(x):
-            axis = 1 if batched else 0
-            if jnp.ndim(x) > axis and x.shape[axis] in sizes:
-                spec = [None] * jnp.ndim(x)
-                spec[axis] = "data"
-                return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec(*spec)))
+        def split(x):
+            spec = [None] * jnp.ndim(x)
+            spec[axis] = "data"
+            return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec(*spec)))
+
+        def replicate(x):
             return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec()))
 
-        return jax.tree.map(place, state)
+        return state.replace(
+            agent=jax.tree.map(replicate, state.agent),
+            env_state=jax.tree.map(split, state.env_state),
+            buffer=state.buffer.replace(
+                data=jax.tree.map(split, state.buffer.data),
+                position=replicate(state.buffer.position),
+                size=replicate(state.buffer.size),
+            ),
+            noise=split(state.noise),
+            episode_return=split(state.episode_return),
+            rng=replicate(state.rng),
+            iteration=replicate(state.iteration),
+            sweep=None if state.sweep is None else replicate(state.sweep),
+        )
 
     # ---- one iteration -----------------------------------------------------------------
     def noise_scale(self, iteration: jax.Array) -> jax.Array:
@@ -333,9 +384,6 @@ class Trainer:
             "length_sum": jnp.sum(done * length),
             "depleted": jnp.sum(done * m["tank/depleted"]),
             "truncated": jnp.sum(truncated),
-            "success_episodes": jnp.sum(
-                done * (nstate.info["episode_metrics"].get("success", 0.0) > 0)
-            ),
             "episode_energy_out_sum": jnp.sum(done * m["tank/episode_energy_out"]),
             "episode_max_energy_sum": jnp.sum(done * m["tank/episode_max_energy"]),
             "max_energy": jnp.max(m["tank/energy"]),
@@ -386,42 +434,38 @@ class Trainer:
 
     # ---- evaluation --------------------------------------------------------------------
     def evaluate(self, actor_params: dict, key: jax.Array, sweep: jax.Array | None = None) -> dict:
-        """Inference-mode rollouts without noise (Algorithm 3, decoupled arms keep simulating).
+        """``eval_envs`` inference-mode episodes without noise (Algorithm 3; a decoupled arm
+        keeps simulating to the episode's end).
 
-        Success (reacher): the end effector comes within 0.05 m of the target and then stays
-        within 0.1 m of it on average until the episode ends.
+        Always reported: mean return, the share of episodes whose tank ever emptied, the
+        highest level and the mean energy out per episode. The task's success rule
+        (:mod:`envs.rules`) adds ``eval/success_rate`` and its other per-episode values; a
+        task without a rule reports none.
         """
         n, length = self.config.eval_envs, self.episode_length
         env = self.envs_for(sweep)[1]
+        rule = self.success_rule
         state = jax.vmap(env.reset)(jax.random.split(key, n))
 
         def body(state, _):
             action = self.ddpg.act(actor_params, state.obs)
             nstate = jax.vmap(env.step)(state, action)
-            rec = (
-                nstate.metrics.get("distance", jnp.zeros(n)),
-                nstate.info["tank"].energy,
-                nstate.reward,
-            )
-            return nstate, rec
+            tank = nstate.info["tank"]
+            rec = {k: nstate.metrics[k] for k in (rule.metrics if rule else ())}
+            rec.update({"tank/depleted": tank.depleted, "tank/energy": tank.energy})
+            return nstate, (rec, nstate.reward)
 
-        state, (distance, energy, reward) = jax.lax.scan(body, state, None, length)
-        near = distance < 0.05
-        reached = jnp.any(near, axis=0)
-        first = jnp.argmax(near, axis=0)
-        after = jnp.arange(length)[:, None] >= first[None, :]
-        mean_after = jnp.sum(distance * after, 0) / jnp.maximum(jnp.sum(after, 0), 1)
-        success = reached & (mean_after < 0.1)
-        tank = state.info["tank"]
-        return {
-            "eval/success_rate": jnp.mean(success),
-            "eval/reached_rate": jnp.mean(reached),
+        state, (trace, reward) = jax.lax.scan(body, state, None, length)
+        out = {
             "eval/return": jnp.mean(jnp.sum(reward, 0)),
-            "eval/final_distance": jnp.mean(distance[-1]),
-            "eval/depleted_rate": jnp.mean(jnp.any(energy <= 0, axis=0)),
-            "eval/max_energy": jnp.max(energy),
-            "eval/energy_out": jnp.mean(tank.total_energy_out),
+            "eval/depleted_rate": jnp.mean(jnp.any(trace["tank/depleted"], axis=0)),
+            "eval/max_energy": jnp.max(trace["tank/energy"]),
+            "eval/energy_out": jnp.mean(state.info["tank"].total_energy_out),
         }
+        if rule is not None:
+            for name, value in rule(trace).items():
+                out[f"eval/{name}"] = jnp.mean(value.astype(jnp.float32))
+        return out
 
     def evaluate_fn(self):
         fn = self.evaluate if self.config.runs == 1 else jax.vmap(self.evaluate)

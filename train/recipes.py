@@ -1,0 +1,100 @@
+"""Per-task training recipes, and how a recipe's intervals adapt to the run a user asks for.
+
+A recipe is applied under the user's flags: ``nebjax train --env reacher2d`` trains with the
+reacher's recipe, ``--learner.actor_lr 3e-4`` replaces one of its values. Its log, evaluation
+and checkpoint intervals are defaults like any other, so when a run is shorter than they are
+(``--num_envs 8 --total_steps 2000``) they shrink to fit it (:func:`fit_intervals`); only
+values the user set can contradict each other.
+"""
+
+from __future__ import annotations
+
+# The reacher's recipe is Table 4.2 with changes measured on an H100
+# (benchmarks/results/reacher2d-train-h100*): at 1024 envs and 16 updates per step, actor lr
+# 1e-3 saturates the tanh actor at +-1 (every episode depletes), 1e-4 learns; rewards are
+# scaled by 0.1 and tau is 0.005. The exploration noise decays from 0.2 to 0.05 over the
+# first 10,000 of the run's 12,000 iterations.
+RECIPES: dict[str, dict[str, dict]] = {
+    "reacher2d": {
+        "train": {
+            "num_envs": 1024,
+            "total_steps": 12_288_000,
+            "log_every": 204_800,
+            "eval_every": 4_096_000,
+            "checkpoint_every": 4_096_000,
+        },
+        "learner": {
+            "actor_lr": 1e-4,
+            "batch_size": 512,
+            "updates_per_step": 16,
+            "tau": 0.005,
+            "reward_scale": 0.1,
+            "noise_scale": 0.2,
+            "noise_final_scale": 0.05,
+            "noise_decay_steps": 10_000,
+            "buffer_capacity": 2_048_000,
+        },
+    }
+}
+
+
+def recipe(env: str) -> dict[str, dict]:
+    """The env's recipe, ``{"train": {...}, "learner": {...}}`` (empty dicts if it has none)."""
+    r = RECIPES.get(env, {})
+    return {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
+
+
+def _largest_divisor_at_most(n: int, limit: int) -> int:
+    """The largest divisor of ``n`` that is ``<= limit`` (at least 1)."""
+    best = 1
+    i = 1
+    while i * i <= n:
+        if n % i == 0:
+            for d in (i, n // i):
+                if best < d <= limit:
+                    best = d
+        i += 1
+    return best
+
+
+def fit_intervals(values: dict, explicit: set[str]) -> tuple[dict, list[str]]:
+    """Make the run's step counts consistent, changing only what the user did not set.
+
+    ``values`` holds ``num_envs``, ``total_steps`` and the intervals (a recipe's or the
+    defaults, under the user's flags); ``explicit`` names the flags the user set. Rules:
+    ``total_steps`` becomes a multiple of ``num_envs`` and of ``log_every``; ``log_every``
+    becomes the largest whole number of iterations (``num_envs`` env steps each) that is at
+    most its value and divides the run; ``eval_every`` and ``checkpoint_every`` become
+    multiples of ``log_every`` no longer than the run (0 stays off). Where only explicit
+    values disagree nothing changes, and :class:`train.loop.TrainConfig` names the conflict.
+
+    Returns the new values and one ``"name old -> new"`` note per change.
+    """
+    out = dict(values)
+    notes = []
+
+    def set_(name, value):
+        if out[name] != value:
+            notes.append(f"{name} {out[name]} -> {value}")
+            out[name] = value
+
+    n = out["num_envs"]
+    if n < 1 or out["total_steps"] < 1 or out["log_every"] < 1:
+        return out, notes  # TrainConfig names the bad value
+    if "total_steps" not in explicit and out["total_steps"] % n:
+        set_("total_steps", max(n, out["total_steps"] // n * n))
+    log = out["log_every"]
+    if "log_every" not in explicit and (log % n or out["total_steps"] % log):
+        if out["total_steps"] % n == 0:
+            iterations = out["total_steps"] // n
+            set_("log_every", n * _largest_divisor_at_most(iterations, max(1, log // n)))
+    log = out["log_every"]
+    if "total_steps" not in explicit and log % n == 0 and out["total_steps"] % log:
+        set_("total_steps", max(log, out["total_steps"] // log * log))
+    total = out["total_steps"]
+    for name in ("eval_every", "checkpoint_every"):
+        value = out[name]
+        if name in explicit or value <= 0 or log % n:
+            continue
+        set_(name, max(log, min(value, total) // log * log))
+    return out, notes

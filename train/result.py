@@ -1,0 +1,69 @@
+"""What a training run reports about itself: when each run solved, and what stopped it.
+
+``nebjax train`` keeps one :class:`SolveTracker` over its evaluations and writes the outcome
+into ``metrics.jsonl``: ``solved_wall_time`` on the row of the evaluation at which a run first
+reaches the solve rate, and ``stopped_by`` on the run's last row. The benchmarks read these files
+(:func:`read_outcome`) and never parse what the command prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+
+STOP_REASONS = ("solved", "max_seconds", "total_steps")
+
+
+@dataclasses.dataclass
+class SolveTracker:
+    """Per run, the wall-clock of its first evaluation at or above ``rate`` success.
+
+    ``needed`` runs must have solved for :attr:`done` (0: all of them).
+    """
+
+    runs: int
+    rate: float
+    needed: int = 0
+    solved_at: np.ndarray = dataclasses.field(init=False)
+
+    def __post_init__(self):
+        self.solved_at = np.full(self.runs, np.nan)
+
+    def update(self, success_rate, wall_time: float) -> bool:
+        """Record one evaluation (a rate per run); True if a run solved for the first time."""
+        rate = np.broadcast_to(np.asarray(success_rate, np.float64), (self.runs,))
+        newly = np.isnan(self.solved_at) & (rate >= self.rate)
+        self.solved_at[newly] = wall_time
+        return bool(newly.any())
+
+    @property
+    def solved(self) -> int:
+        return int((~np.isnan(self.solved_at)).sum())
+
+    @property
+    def done(self) -> bool:
+        return self.solved >= (self.needed or self.runs)
+
+    def times(self) -> list[float | None]:
+        """``solved_wall_time`` as ``metrics.jsonl`` records it: None for an unsolved run."""
+        return [None if np.isnan(x) else float(x) for x in self.solved_at]
+
+
+def read_rows(run_dir: str) -> list[dict]:
+    """The run's ``metrics.jsonl`` rows (empty when it logged nothing)."""
+    path = os.path.join(run_dir, "metrics.jsonl")
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def read_outcome(run_dir: str) -> str | None:
+    """What ended the run (one of :data:`STOP_REASONS`), or None if it did not finish."""
+    for r in reversed(read_rows(run_dir)):
+        if "stopped_by" in r:
+            return r["stopped_by"]
+    return None
