@@ -4,7 +4,8 @@
 tank, or the bare task with ``neb=False``. Overrides are task settings (fields of the task's
 config dataclass), ``tank`` (a dict of :class:`nebjax.TankConfig` fields, short aliases
 allowed: ``k``, ``m``, ``emax``) and wrapper settings (``mode``, ``on_depletion``,
-``augment_obs``, ``augment_reward``). Unknown names raise a ``ValueError`` listing what exists.
+``augment_obs``, ``augment_reward``, ``potential``: another ``V(state)`` than the task's).
+Unknown names raise a ``ValueError`` listing what exists.
 
 A task's entry also owns its success rule (:mod:`envs.rules`), the one evaluation uses.
 """
@@ -22,7 +23,7 @@ from nebjax.tank import TankConfig
 from nebjax.wrapper import NEBWrapper
 
 TANK_ALIASES = {"k": "feeding_coefficient", "m": "braking_coefficient", "emax": "e_max"}
-WRAPPER_KEYS = ("mode", "on_depletion", "augment_obs", "augment_reward")
+WRAPPER_KEYS = ("mode", "on_depletion", "augment_obs", "augment_reward", "potential")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +112,7 @@ def make(name: str, *, neb: bool = True, tank: Any = None, **overrides) -> Env:
     return NEBWrapper(
         env,
         config,
-        potential=env.potential,
+        potential=wrapper_kwargs.pop("potential", env.potential),
         obs_slots=s.obs_slots,
         success_terminates=s.success_terminates,
         **wrapper_kwargs,

@@ -127,7 +127,8 @@ class NEBWrapper(Wrapper):
     def _q(self, state: State) -> jax.Array:
         return state.pipeline_state.qpos[self.qpos_addresses]
 
-    def _obs(self, obs: jax.Array, tank: TankState) -> jax.Array:
+    def observe(self, obs: jax.Array, tank: TankState) -> jax.Array:
+        """The task observation ``obs`` with this tank's ``obs_slots`` appended."""
         if not self.augment_obs:
             return obs
         c = self.tank
@@ -173,7 +174,7 @@ class NEBWrapper(Wrapper):
         metrics.update(self._metrics(tank, jnp.zeros((), bool)))
         for term in ("energy", "level", "tank", "depletion"):
             metrics[f"reward/{term}"] = jnp.zeros(())
-        return state.replace(obs=self._obs(state.obs, tank), info=info, metrics=metrics)
+        return state.replace(obs=self.observe(state.obs, tank), info=info, metrics=metrics)
 
     def step(self, state: State, action: jax.Array) -> State:
         c = self.tank
@@ -231,7 +232,7 @@ class NEBWrapper(Wrapper):
         metrics["reward/tank"] = jnp.where(depleted, 0.0, r_tank)
         metrics["reward/depletion"] = r_depletion
         return nstate.replace(
-            obs=self._obs(nstate.obs, new_tank),
+            obs=self.observe(nstate.obs, new_tank),
             reward=reward.astype(jnp.float32),
             done=done,
             metrics=metrics,

@@ -29,6 +29,7 @@ from envs.registry import TANK_ALIASES, tank_fields
 from nebjax.wrapper import AutoResetWrapper, with_tank
 from train.ddpg import DDPG, AgentState, LearnerConfig
 from train.replay import ReplayBuffer, Transition, buffer_init, buffer_insert, buffer_sample
+from train.teacher import check_teacher, teacher_potential
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +55,9 @@ class TrainConfig:
       solved_seeds: with stop_when_solved, how many runs must have solved; 0: all.
       sweep: ``FIELD=V1,V2,...``: one vmapped run per value (x seeds) of a traced tank
         field, e.g. ``k=5,15``.
+      teacher: a run directory of the same env whose frozen critic is the tank's potential
+        (teacher-critic feeding, Sec. 7.4); empty: the task's potential.
+      teacher_run: which run (seed) of a multi-run teacher to take.
     """
 
     env: str = "reacher2d"
@@ -71,6 +75,8 @@ class TrainConfig:
     stop_when_solved: bool = False
     solved_seeds: int = 0
     sweep: str = ""
+    teacher: str = ""
+    teacher_run: int = 0
 
     def __post_init__(self):
         if self.env not in envs.names():
@@ -89,6 +95,8 @@ class TrainConfig:
                 "reports no success rate to stop on"
             )
         self.sweep_values  # noqa: B018 (parses and validates --sweep)
+        if self.teacher:
+            check_teacher(self.teacher, self.env)
         if not 0 <= self.solved_seeds <= self.runs:
             raise ValueError(
                 f"--solved_seeds must be in [0, {self.runs} runs], got {self.solved_seeds}"
@@ -193,15 +201,14 @@ class Trainer:
     ):
         self.config = config
         self.learner = learner
-        self.env, self.neb_env, self.episode_length = make_env(
-            config, tank, **(env_overrides or {})
-        )
+        overrides = dict(env_overrides or {})
+        if config.teacher:
+            overrides["potential"] = teacher_potential(
+                config.teacher, config.env, config.teacher_run
+            )
+        self.env, self.neb_env, self.episode_length = make_env(config, tank, **overrides)
         self.eval_env = envs.make(
-            config.env,
-            tank=tank,
-            mode="inference",
-            on_depletion="continue",
-            **(env_overrides or {}),
+            config.env, tank=tank, mode="inference", on_depletion="continue", **overrides
         )
         for value in config.sweep_values:  # concrete checks; the traced copies skip them
             dataclasses.replace(self.neb_env.tank, **{config.sweep_field: value}).validate(
