@@ -10,6 +10,9 @@ Variants: ``engine`` (``n_substeps`` calls of ``mjx.step`` on the task's model, 
 reward), ``neb_augmented`` (NEB wrapper with the tank in observation and reward), and
 ``neb_training`` (that env behind the time limit and nebjax's fresh-key auto-reset, which
 computes a reset for every env on every step: exactly what the training loop steps).
+On request (``--variants ...,neb_lookahead``, not in the suite's profiles):
+``neb_lookahead``, ``neb_augmented`` with strict passivity by lookahead
+(``TankConfig.passivity = "lookahead"``: candidate actions simulated before one is chosen).
 Run alone: ``python -m benchmarks.throughput --out FILE.json``; ``benchmarks.suite`` runs it
 as one section.
 """
@@ -38,7 +41,9 @@ from benchmarks.common import (
 from nebjax.wrapper import AutoResetWrapper
 
 VARIANTS = ("engine", "task", "neb", "neb_augmented", "neb_training")
+OPTIONAL_VARIANTS = ("neb_lookahead",)
 RATIOS = (
+    ("neb_lookahead", "neb_augmented"),
     ("neb", "task"),
     ("neb_augmented", "task"),
     ("neb", "engine"),
@@ -47,8 +52,9 @@ RATIOS = (
 )
 
 
-def variants(name: str) -> tuple[dict, int]:
-    """``{variant: (reset, step)}`` for one registered env, and its action size."""
+def variants(name: str, wanted: tuple[str, ...] = VARIANTS) -> tuple[dict, int]:
+    """``{variant: (reset, step)}`` for one registered env (every default variant, and the
+    optional ones in ``wanted``), and its action size."""
     bare = envs.make(name, neb=False)
     neb_plain = envs.make(name, augment_obs=False, augment_reward=False)
     neb = envs.make(name)
@@ -66,6 +72,9 @@ def variants(name: str) -> tuple[dict, int]:
         "neb_augmented": (neb.reset, neb.step),
         "neb_training": (training.reset, training.step),
     }
+    if "neb_lookahead" in wanted:
+        lookahead = envs.make(name, tank={"passivity": "lookahead"})
+        table["neb_lookahead"] = (lookahead.reset, lookahead.step)
     # Jitted once per variant, so a variant's Python is traced once for all sizes (vmap then
     # batches the traced function); XLA inlines the calls, the compiled program is the same.
     return {v: (jax.jit(r), jax.jit(s)) for v, (r, s) in table.items()}, bare.action_size
@@ -141,7 +150,7 @@ def build(
     program's ``compile_seconds`` is then its own trace + compile time under that concurrency.
     With one worker nothing is compiled here: :func:`time_built` compiles each program just
     before timing it."""
-    table, action_size = variants(env)
+    table, action_size = variants(env, names)
     key = jax.random.PRNGKey(0)
 
     def n_steps(n):
@@ -235,9 +244,10 @@ def main(argv=None) -> None:
     p.add_argument("--compile_workers", type=int, default=1)
     args = p.parse_args(argv)
     names = tuple(args.variants.split(","))
-    unknown = [v for v in names if v not in VARIANTS]
+    known = VARIANTS + OPTIONAL_VARIANTS
+    unknown = [v for v in names if v not in known]
     if unknown:
-        p.error(f"--variants: unknown {unknown}; known: {list(VARIANTS)}")
+        p.error(f"--variants: unknown {unknown}; known: {list(known)}")
     result = {**device_info(), "versions": versions(), "env": args.env}
 
     def save(rows):

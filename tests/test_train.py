@@ -187,6 +187,23 @@ def test_interrupted_checkpoint_write_is_not_loaded(tmp_path):
     assert checkpoint.latest_step(str(tmp_path)) == 8
 
 
+def test_policy_loads_into_an_env_with_other_shapes(tmp_path):
+    """``nebjax eval --obstacles N`` of a run trained without obstacles: only the policy's
+    parameters are read, so the env state's other shapes do not matter."""
+    learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
+    trained = Trainer(_tiny(8, seeds=2), learner)
+    state = trained.init_runs()
+    checkpoint.save(str(tmp_path), 8, state)
+    boxes = Trainer(_tiny(8, seeds=2), learner, env_overrides={"num_obstacles": 2})
+    with pytest.raises(ValueError):  # the whole state does not fit (what eval used to do)
+        checkpoint.restore(str(tmp_path), boxes.init_runs())
+    step, params = checkpoint.restore_params(str(tmp_path), boxes.params_like())
+    assert step == 8
+    leaves = zip(jax.tree.leaves(state.agent.actor), jax.tree.leaves(params["actor"]), strict=True)
+    for a, b in leaves:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_seeds_vmap_independent_runs():
     trainer = Trainer(_tiny(8, seeds=2), LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL))
     ls, stats = trainer.chunk_fn()(trainer.init_runs())

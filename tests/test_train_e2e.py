@@ -58,8 +58,9 @@ def test_cli_smoke_writes_every_output(tmp_path):
     assert [r["step"] for r in rows] == [48, 96] and "eval/success_rate" in rows[-1]
     assert json.load(open(out / "config.json"))["tank"] == {"feeding_coefficient": 8.0}
     assert checkpoint.latest_step(str(out)) == 96
-    assert main(["eval", str(out), "--episodes", "4"]) == 0
-    assert (out / "eval.json").exists() and (out / "eval_rollout.png").exists()
+    # Evaluated among obstacles it was not trained with (only the policy is restored).
+    assert main(["eval", str(out), "--episodes", "4", "--obstacles", "1"]) == 0
+    assert (out / "eval_obstacles.json").exists() and (out / "eval_obstacles_rollout.png").exists()
 
 
 @pytest.mark.parametrize(
