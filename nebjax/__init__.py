@@ -8,7 +8,7 @@ from nebjax.feeding import (
     critic_potential,
     progress,
 )
-from nebjax.passivity import passivity_layer
+from nebjax.passivity import lookahead_passivity, lookahead_scales, passivity_layer
 from nebjax.rewards import drive, energy_reward, homeostatic_reward, level_penalty, tank_reward
 from nebjax.tank import (
     TankConfig,
@@ -36,6 +36,8 @@ __all__ = [
     "homeostatic_reward",
     "is_empty",
     "level_penalty",
+    "lookahead_passivity",
+    "lookahead_scales",
     "passivity_layer",
     "progress",
     "stack_configs",

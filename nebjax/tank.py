@@ -32,6 +32,10 @@ from nebjax.feeding import FeedingFn, LinearFeeding
 Mode = Literal["learning", "inference"]
 MODES = ("learning", "inference")
 LevelReference = Literal["e_max", "e0"]
+Passivity = Literal["threshold", "lookahead"]
+PASSIVITIES = ("threshold", "lookahead")
+RewardMode = Literal["neb", "hrl"]
+REWARD_MODES = ("neb", "hrl")
 
 
 def is_empty(energy: jax.Array) -> jax.Array:
@@ -57,8 +61,11 @@ class TankConfig:
     """Parameters of one energy tank.
 
     Numeric fields are pytree leaves, so a sweep over, say, ``feeding_coefficient`` is a
-    ``jax.vmap`` over configs; the feeding function, the mode and the level reference are
-    static. Concrete values are validated when the config is built.
+    ``jax.vmap`` over configs; the feeding function and the string settings (``mode``,
+    ``level_reference``, ``passivity``, ``reward``, ``hrl_setpoint``: :data:`STATIC_FIELDS`)
+    are static. Concrete values are validated when the config is built. ``passivity``,
+    ``reward`` and the ``hrl_*`` fields are read by :class:`nebjax.wrapper.NEBWrapper` only;
+    :func:`tank_step` ignores them.
 
     Attributes:
       e0: initial energy ``E_0 = c`` in J (Eq. 3.1); ``0 < e0 < e_max``.
@@ -80,6 +87,19 @@ class TankConfig:
         decouples the controller (static).
       level_reference: ``E_ref`` of the level penalty, ``"e_max"`` (Eq. 4.6) or ``"e0"``
         (Eq. 6.3, where ``Emax`` is infinite) (static).
+      passivity: the passivity layer, ``"threshold"`` (Eq. 3.10) or ``"lookahead"`` (static).
+        With ``"threshold"`` ``A* = A`` while ``E_t > 0``, so one step may draw more than
+        the tank holds and the level can end below zero; ``"lookahead"`` simulates scaled
+        actions ``alpha A`` first and applies the largest whose energy out is ``<= E_t``, so
+        the level never goes below zero (see :class:`nebjax.wrapper.NEBWrapper`).
+      reward: the tank's reward terms, ``"neb"`` (Eq. 3.13, 4.6) or ``"hrl"`` (Eq. 7.2) (static).
+        With ``"neb"`` the weighted energy, level and tank terms; ``"hrl"`` replaces them by
+        the homeostatic drive reduction ``D(H_t) - D(H_{t+1})`` with ``H = E`` (Sec. 7.2).
+        The task reward and the depletion penalty stay in both.
+      hrl_n: exponent ``n`` of the drive ``D(H) = (sum |h* - h|^n)^(1/m)`` (Eq. 7.1), ``> 0``.
+      hrl_m: exponent ``m`` of the drive (Eq. 7.1), ``> 0``.
+      hrl_setpoint: the set point ``H*`` of the drive, ``"e_max"`` or ``"e0"`` (static).
+        Sec. 7.2 sets ``H* = Emax``, which needs a finite ``e_max``.
     """
 
     e0: float | jax.Array = 7.0
@@ -95,6 +115,11 @@ class TankConfig:
     feeding: FeedingFn = struct.field(pytree_node=False, default=LinearFeeding())
     mode: Mode = struct.field(pytree_node=False, default="learning")
     level_reference: LevelReference = struct.field(pytree_node=False, default="e_max")
+    passivity: Passivity = struct.field(pytree_node=False, default="threshold")
+    reward: RewardMode = struct.field(pytree_node=False, default="neb")
+    hrl_n: float | jax.Array = 1.0
+    hrl_m: float | jax.Array = 1.0
+    hrl_setpoint: LevelReference = struct.field(pytree_node=False, default="e_max")
 
     def __post_init__(self):
         self.validate(check_shapes=False)
@@ -114,6 +139,18 @@ class TankConfig:
             raise ValueError(
                 f"TankConfig.level_reference must be 'e_max' or 'e0', got {self.level_reference!r}"
             )
+        if self.passivity not in PASSIVITIES:
+            raise ValueError(
+                f"TankConfig.passivity must be one of {PASSIVITIES}, got {self.passivity!r}"
+            )
+        if self.reward not in REWARD_MODES:
+            raise ValueError(
+                f"TankConfig.reward must be one of {REWARD_MODES}, got {self.reward!r}"
+            )
+        if self.hrl_setpoint not in ("e_max", "e0"):
+            raise ValueError(
+                f"TankConfig.hrl_setpoint must be 'e_max' or 'e0', got {self.hrl_setpoint!r}"
+            )
         if not callable(self.feeding):
             raise ValueError(f"TankConfig.feeding must be callable, got {self.feeding!r}")
         try:
@@ -122,7 +159,7 @@ class TankConfig:
             raise ValueError("TankConfig.feeding must be hashable (a frozen dataclass)") from e
         values = {}
         for f in dataclasses.fields(self):
-            if f.name in ("feeding", "mode", "level_reference"):
+            if f.name in STATIC_FIELDS:
                 continue
             v = getattr(self, f.name)
             if not _is_concrete(v):
@@ -158,6 +195,15 @@ class TankConfig:
                 raise ValueError(f"TankConfig.{name} must be >= 0, got {values[name]}")
         if "torque_scale" in values and (values["torque_scale"] <= 0).any():
             raise ValueError(f"TankConfig.torque_scale must be > 0, got {values['torque_scale']}")
+        for name in ("hrl_n", "hrl_m"):
+            if name in values and (values[name] <= 0).any():
+                raise ValueError(f"TankConfig.{name} must be > 0, got {values[name]}")
+        if self.reward == "hrl" and self.hrl_setpoint == "e_max":
+            if e_max is not None and np.isinf(e_max).any():
+                raise ValueError(
+                    "TankConfig.hrl_setpoint is 'e_max' but e_max is inf: the drive "
+                    "|Emax - E|^n is infinite; use hrl_setpoint='e0'"
+                )
         weight = values.get("level_reward_weight")
         if self.level_reference == "e_max" and e_max is not None and np.isinf(e_max).any():
             if weight is not None and (weight != 0).any():
@@ -168,24 +214,31 @@ class TankConfig:
         return self
 
 
+# The fields that are not pytree leaves (hashable settings, not swept by vmap).
+STATIC_FIELDS = tuple(
+    f.name for f in dataclasses.fields(TankConfig) if not f.metadata.get("pytree_node", True)
+)
+
+
 def stack_configs(configs: list[TankConfig]) -> TankConfig:
     """One config whose numeric leaves carry a leading axis of ``len(configs)``.
 
     ``jax.vmap`` over the result runs one tank per config (a hyper-parameter sweep). Each
     config is validated first (scalar leaves; ``braking_coefficient`` scalar or 1-D, not yet
     checked against an actuator count, which :func:`tank_init` does per config); the static
-    fields (``feeding``, ``mode``, ``level_reference``) must be equal, and each numeric field
-    must have the same shape in every config. Raises ``ValueError`` otherwise.
+    fields (:data:`STATIC_FIELDS`: ``feeding``, ``mode``, ``level_reference``, ...) must be
+    equal, and each numeric field must have the same shape in every config. Raises
+    ``ValueError`` otherwise.
     """
     if not configs:
         raise ValueError("stack_configs needs at least one TankConfig")
     for c in configs:
         c.validate()
-    statics = {(c.feeding, c.mode, c.level_reference) for c in configs}
+    statics = {tuple(getattr(c, name) for name in STATIC_FIELDS) for c in configs}
     if len(statics) != 1:
-        raise ValueError("stack_configs: feeding, mode and level_reference must be equal")
+        raise ValueError(f"stack_configs: {', '.join(STATIC_FIELDS)} must be equal")
     for f in dataclasses.fields(TankConfig):
-        if f.name in ("feeding", "mode", "level_reference"):
+        if f.name in STATIC_FIELDS:
             continue
         shapes = {jnp.shape(getattr(c, f.name)) for c in configs}
         if len(shapes) != 1:

@@ -10,7 +10,11 @@ The tank state lives in ``state.info["tank"]``, so ``jax.vmap`` over environment
 3. energy out from ``data.actuator_force`` and the actuated joints' positions before and
    after (``actuator_trnid`` -> ``jnt_qposadr``), Eq. 3.3-3.6;
 4. energy in from the task potential ``V(state)``, Eq. 3.7-3.9; tank update;
-5. augmented observation and reward (Sec. 3.3), termination or decoupling on depletion.
+5. augmented observation and reward (Sec. 3.3, or Eq. 7.2 with ``TankConfig.reward="hrl"``),
+   termination or decoupling on depletion.
+
+With ``TankConfig.passivity="lookahead"`` steps 1-4 run for several scalings of the action
+and the largest that the tank can pay for is kept (:func:`nebjax.passivity.lookahead_passivity`).
 """
 
 from __future__ import annotations
@@ -26,9 +30,9 @@ import mujoco
 import numpy as np
 from brax.envs.base import Env, State, Wrapper
 
-from nebjax.passivity import passivity_layer
-from nebjax.rewards import energy_reward, level_penalty, tank_reward
-from nebjax.tank import TankConfig, TankState, tank_init, tank_step
+from nebjax.passivity import lookahead_passivity, passivity_layer
+from nebjax.rewards import energy_reward, homeostatic_reward, level_penalty, tank_reward
+from nebjax.tank import TankConfig, TankState, is_empty, tank_init, tank_step
 
 ObsSlot = Literal[
     "energy",
@@ -55,6 +59,46 @@ def actuated_qpos_addresses(mj_model: mujoco.MjModel) -> np.ndarray:
     if not np.all(ok):
         raise ValueError("NEBWrapper needs actuated joints to be hinges or slides")
     return np.asarray(mj_model.jnt_qposadr)[joints]
+
+
+def control_bounds(mj_model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """The range MuJoCo clamps each actuator's ``ctrl`` to, ``(nu,)`` each (``+-inf``: none)."""
+    limited = np.asarray(mj_model.actuator_ctrllimited, bool)
+    if mj_model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL:
+        limited = np.zeros_like(limited)
+    ctrlrange = np.asarray(mj_model.actuator_ctrlrange, np.float32)
+    lo = np.where(limited, ctrlrange[:, 0], -np.inf).astype(np.float32)
+    hi = np.where(limited, ctrlrange[:, 1], np.inf).astype(np.float32)
+    return lo, hi
+
+
+def check_lookahead_actuators(mj_model: mujoco.MjModel) -> None:
+    """Raise ``ValueError`` unless zero control gives zero actuator force on every actuator.
+
+    That is what makes the zero candidate of the lookahead passivity layer admissible: no
+    actuator dynamics (``dyntype`` none, so the force follows ``ctrl`` at once), no bias
+    (``biastype`` none, so ``force = gain * ctrl``), and control and force ranges that
+    contain 0 (motors, and any gain-only actuator).
+    """
+    bad = []
+    lo, hi = control_bounds(mj_model)
+    force_limited = np.asarray(mj_model.actuator_forcelimited, bool)
+    forcerange = np.asarray(mj_model.actuator_forcerange)
+    for i in range(mj_model.nu):
+        name = mj_model.actuator(i).name or str(i)
+        if mj_model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_NONE:
+            bad.append(f"{name}: has activation dynamics")
+        if mj_model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE:
+            bad.append(f"{name}: has a bias force")
+        if not lo[i] <= 0 <= hi[i]:
+            bad.append(f"{name}: ctrlrange excludes 0")
+        if force_limited[i] and not forcerange[i, 0] <= 0 <= forcerange[i, 1]:
+            bad.append(f"{name}: forcerange excludes 0")
+    if bad:
+        raise ValueError(
+            "TankConfig.passivity='lookahead' needs actuators whose force is 0 at zero "
+            f"control (motors): {'; '.join(bad)}"
+        )
 
 
 def _mj_model(env: Env) -> mujoco.MjModel:
@@ -86,6 +130,40 @@ class NEBWrapper(Wrapper):
         tank still runs and still decouples), for ablations and overhead measurements.
       success_terminates: end the episode with ``tank.success_bonus`` when the task reports
         ``info["success"]`` (Algorithm 2's "task is completed successfully").
+
+    Passivity (``tank.passivity``): ``"threshold"`` applies Eq. 3.10 and charges the step
+    afterwards, so one action may draw more than ``E_t`` and leave the level below zero
+    before the controller is decoupled (the thesis's "passivity across two time steps",
+    Sec. 2.4). ``"lookahead"`` uses that an MJX step is a pure function: it steps the env
+    with the full action, with ``alpha * clip(action, ctrlrange)`` for the scalings of
+    :func:`nebjax.passivity.lookahead_scales`, and with zero control, charges each exactly
+    as :func:`nebjax.tank.tank_step` does, and keeps the outcome (next state, tank, reward)
+    of the largest ``alpha`` whose energy out is ``<= E_t``; so ``E_{t+1} >= 0`` always and
+    the executed control is ``alpha * clip(action, ctrlrange)``, ``alpha`` in ``[0, 1]``:
+    only ever shrunk, never flipped. ``alpha`` scales the clipped command because MuJoCo
+    clamps ``ctrl`` to ``ctrlrange``: scaling an out-of-range action would change nothing
+    until it re-entered the range. When the full action is admissible the step is the
+    threshold step bit for bit (``data.ctrl`` then holds the unclipped action, as there).
+    It costs ``2 + len(LOOKAHEAD_EXPONENTS)`` physics steps per step and needs actuators
+    whose force is 0 at zero control (:func:`check_lookahead_actuators`). A non-finite
+    action component is set to 0 as in threshold mode; its first one is charged the whole
+    budget ``E_t`` (rather than each one), so the tank empties to exactly 0 and the finite
+    components are applied only if they draw nothing. ``metrics["tank/action_scale"]`` is
+    ``alpha`` (threshold mode: 1, or 0 while decoupled).
+
+    Reward (``tank.reward``): ``"neb"`` is Algorithm 2's task reward plus the weighted
+    ``R_energy``, level and ``R_tank`` terms (Eq. 3.11-3.13, 4.6). ``"hrl"`` (Sec. 7.2)
+    replaces those three terms by the drive reduction ``D(H_t) - D(H_{t+1})`` (Eq. 7.2,
+    :func:`nebjax.rewards.homeostatic_reward`) with the internal state
+    :meth:`internal_state` (``H = E``), the set point :meth:`homeostatic_setpoint` and the
+    exponents ``tank.hrl_n``, ``tank.hrl_m``: the reward is the task reward plus the drive
+    reduction, and on the step that empties the tank (learning or inference mode) the task
+    reward minus the depletion penalty, as in Algorithm 2. Ch. 7 frames HRL as a change of
+    the reward "used for learning"; the task reward stays because the drive alone says
+    nothing about the task (with ``K = 0`` it would only teach the agent to sit still).
+    ``metrics["reward/hrl"]`` is the drive-reduction term (0 on that depletion step and in
+    ``"neb"`` mode); the ``reward/energy``, ``reward/level`` and ``reward/tank`` metrics
+    are 0 in ``"hrl"`` mode.
     """
 
     def __init__(
@@ -111,12 +189,24 @@ class NEBWrapper(Wrapper):
         self.num_actuators = int(mj_model.nu)
         self.tank = tank.validate(self.num_actuators)
         self.qpos_addresses = actuated_qpos_addresses(mj_model)
+        self.ctrl_low, self.ctrl_high = control_bounds(mj_model)
+        try:
+            check_lookahead_actuators(mj_model)
+            self._lookahead_refusal = None
+        except ValueError as e:
+            self._lookahead_refusal = str(e)
+        self._check_passivity()
         self.potential = potential
         self.obs_slots = tuple(obs_slots)
         self.on_depletion = on_depletion
         self.augment_obs = augment_obs
         self.augment_reward = augment_reward
         self.success_terminates = success_terminates
+
+    def _check_passivity(self) -> None:
+        # Also at trace time: with_tank(env, passivity="lookahead") bypasses __init__.
+        if self.tank.passivity == "lookahead" and self._lookahead_refusal:
+            raise ValueError(self._lookahead_refusal)
 
     @property
     def observation_size(self) -> int:
@@ -146,7 +236,23 @@ class NEBWrapper(Wrapper):
         parts = [jnp.atleast_1d(values[s]).astype(obs.dtype) for s in self.obs_slots]
         return jnp.concatenate([obs, *parts], axis=-1)
 
-    def _metrics(self, tank: TankState, decoupled: jax.Array) -> dict[str, jax.Array]:
+    def internal_state(self, tank: TankState) -> jax.Array:
+        """The homeostatic state ``H`` of Eq. 7.1 for ``tank.reward = "hrl"``: ``H = E``, ``()``.
+
+        The extension point for more internal variables: return them along a last axis,
+        ``(N,)``, with :meth:`homeostatic_setpoint` of the same shape; the drive sums over
+        that axis (:func:`nebjax.rewards.drive`).
+        """
+        return tank.energy
+
+    def homeostatic_setpoint(self) -> jax.Array:
+        """The optimal state ``H*``: ``Emax`` or ``E_0`` as ``tank.hrl_setpoint`` says, ``()``."""
+        c = self.tank
+        return jnp.asarray(c.e_max if c.hrl_setpoint == "e_max" else c.e0, jnp.float32)
+
+    def _metrics(
+        self, tank: TankState, decoupled: jax.Array, action_scale: jax.Array
+    ) -> dict[str, jax.Array]:
         return {
             "tank/energy": tank.energy,
             "tank/energy_in": tank.energy_in,
@@ -158,6 +264,7 @@ class NEBWrapper(Wrapper):
             "tank/episode_min_energy": tank.min_energy,
             "tank/episode_max_energy": tank.max_energy,
             "tank/episode_average_power": tank.mean_power_out(self.dt),
+            "tank/action_scale": jnp.asarray(action_scale, jnp.float32),
         }
 
     @property
@@ -171,34 +278,66 @@ class NEBWrapper(Wrapper):
         info["tank"] = tank
         info["tank_potential"] = jnp.asarray(self.potential(state), jnp.float32)
         metrics = dict(state.metrics)
-        metrics.update(self._metrics(tank, jnp.zeros((), bool)))
-        for term in ("energy", "level", "tank", "depletion"):
+        metrics.update(self._metrics(tank, jnp.zeros((), bool), jnp.ones(())))
+        for term in ("energy", "level", "tank", "depletion", "hrl"):
             metrics[f"reward/{term}"] = jnp.zeros(())
         return state.replace(obs=self.observe(state.obs, tank), info=info, metrics=metrics)
 
     def step(self, state: State, action: jax.Array) -> State:
+        self._check_passivity()
         c = self.tank
         tank: TankState = state.info["tank"]
         finite = jnp.isfinite(action)
-        command = passivity_layer(jnp.where(finite, action, 0.0), tank.energy)
+        command = jnp.where(finite, action, 0.0)
         q_prev = self._q(state)
-        nstate = self.env.step(state, command)
-        # Non-finite commands reach the tank as NaN torques: they charge the whole budget.
-        torque = jnp.where(finite, nstate.pipeline_state.actuator_force, jnp.nan)
-        potential_next = jnp.asarray(self.potential(nstate), jnp.float32)
-        new_tank = tank_step(
-            c, tank, torque, q_prev, self._q(nstate), state.info["tank_potential"], potential_next
-        )
+        potential_prev = state.info["tank_potential"]
+        if c.passivity == "lookahead":
+            # Only the first non-finite component is charged E_t, so E_{t+1} can be 0, not < 0.
+            charged = ~finite & (jnp.cumsum(~finite, axis=-1) == 1)
+        else:
+            charged = ~finite
+
+        def simulate(ctrl):
+            nstate = self.env.step(state, ctrl)
+            # Non-finite commands reach the tank as NaN torques: they charge the whole budget.
+            torque = jnp.where(charged, jnp.nan, nstate.pipeline_state.actuator_force)
+            potential_next = jnp.asarray(self.potential(nstate), jnp.float32)
+            new_tank = tank_step(
+                c, tank, torque, q_prev, self._q(nstate), potential_prev, potential_next
+            )
+            return (nstate, potential_next, new_tank), jnp.sum(new_tank.energy_out, axis=-1)
+
+        if c.passivity == "lookahead":
+            base = jnp.clip(command, self.ctrl_low, self.ctrl_high)
+            scale, (nstate, potential_next, new_tank) = lookahead_passivity(
+                simulate, command, tank.energy, scale_base=base
+            )
+        else:
+            (nstate, potential_next, new_tank), _ = simulate(passivity_layer(command, tank.energy))
+            scale = jnp.where(is_empty(tank.energy), 0.0, 1.0)
         depleted = new_tank.depleted
 
-        r_energy = c.energy_reward_weight * energy_reward(new_tank.energy_in, new_tank.energy_out)
-        ref = c.e_max if c.level_reference == "e_max" else c.e0
-        r_level = level_penalty(new_tank.energy, ref, c.level_reward_weight)
-        r_tank = jnp.where(
-            c.tank_reward_weight != 0,
-            c.tank_reward_weight * tank_reward(new_tank.energy, c.e_max),
-            0.0,
-        )
+        zero = jnp.zeros((), jnp.float32)
+        r_energy = r_level = r_tank = r_hrl = zero
+        if c.reward == "hrl":
+            r_hrl = homeostatic_reward(
+                self.internal_state(tank),
+                self.internal_state(new_tank),
+                self.homeostatic_setpoint(),
+                c.hrl_n,
+                c.hrl_m,
+            ).astype(jnp.float32)
+        else:
+            r_energy = c.energy_reward_weight * energy_reward(
+                new_tank.energy_in, new_tank.energy_out
+            )
+            ref = c.e_max if c.level_reference == "e_max" else c.e0
+            r_level = level_penalty(new_tank.energy, ref, c.level_reward_weight)
+            r_tank = jnp.where(
+                c.tank_reward_weight != 0,
+                c.tank_reward_weight * tank_reward(new_tank.energy, c.e_max),
+                0.0,
+            )
         # The penalty is paid once, on the step that empties the tank.
         r_depletion = jnp.where(
             depleted & ~tank.depleted, -jnp.asarray(c.depletion_penalty, jnp.float32), 0.0
@@ -208,9 +347,12 @@ class NEBWrapper(Wrapper):
         r_success = jnp.where(success & self.success_terminates, c.success_bonus, 0.0)
         if self.augment_reward:
             # Algorithm 2: on depletion the reward is the task reward minus the penalty.
-            reward = jnp.where(
-                depleted, task_reward + r_depletion, task_reward + r_energy + r_level + r_tank
+            shaped = (
+                task_reward + r_hrl
+                if c.reward == "hrl"
+                else (task_reward + r_energy + r_level + r_tank)
             )
+            reward = jnp.where(depleted, task_reward + r_depletion, shaped)
             reward = reward + r_success
         else:
             reward = task_reward
@@ -226,11 +368,12 @@ class NEBWrapper(Wrapper):
         info["tank"] = new_tank
         info["tank_potential"] = potential_next
         metrics = dict(nstate.metrics)
-        metrics.update(self._metrics(new_tank, tank.depleted))
+        metrics.update(self._metrics(new_tank, tank.depleted, scale))
         metrics["reward/energy"] = jnp.where(depleted, 0.0, r_energy)
         metrics["reward/level"] = jnp.where(depleted, 0.0, r_level)
         metrics["reward/tank"] = jnp.where(depleted, 0.0, r_tank)
         metrics["reward/depletion"] = r_depletion
+        metrics["reward/hrl"] = jnp.where(depleted, 0.0, r_hrl)
         return nstate.replace(
             obs=self.observe(nstate.obs, new_tank),
             reward=reward.astype(jnp.float32),
