@@ -26,6 +26,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
 from envs.registry import TANK_ALIASES, tank_fields
+from nebjax.tank import STATIC_FIELDS
 from nebjax.wrapper import AutoResetWrapper, with_tank
 from train.ddpg import DDPG, AgentState, LearnerConfig
 from train.replay import ReplayBuffer, Transition, buffer_init, buffer_insert, buffer_sample
@@ -129,7 +130,7 @@ class TrainConfig:
         if not self.sweep:
             return ()
         name, sep, values = self.sweep.partition("=")
-        fields = [f for f in tank_fields() if f not in ("feeding", "mode", "level_reference")]
+        fields = [f for f in tank_fields() if f not in STATIC_FIELDS]
         if not sep or self.sweep_field not in fields:
             raise ValueError(
                 f"--sweep must be FIELD=V1,V2,... with FIELD a numeric tank field or alias "
