@@ -147,5 +147,34 @@ def _register_builtin() -> None:
         )
     )
 
+    from envs.arm1d import OBS_SLOTS as ARM1D_OBS_SLOTS
+    from envs.arm1d import Arm1D, Arm1DConfig, ReachTarget
+
+    register(
+        EnvSpec(
+            name="arm1d_push",
+            description="Experiment 2: 1-DOF arm, push a box of unknown mass or go round (Ch. 5)",
+            task=Arm1D,
+            task_config=Arm1DConfig,
+            # Eq. 5.4: E_in - E_out - 0.2 D - 2 (1 - E/Emax); +500 and the end on D < 0.01.
+            tank=TankConfig(
+                e0=5.0,
+                e_max=8.0,
+                feeding_coefficient=1.5,
+                braking_coefficient=1.0,
+                depletion_penalty=500.0,
+                success_bonus=500.0,
+                energy_reward_weight=1.0,
+                level_reward_weight=2.0,
+                level_reference="e_max",
+            ),
+            episode_length=200,
+            obs_slots=ARM1D_OBS_SLOTS,
+            success_terminates=True,
+            # D below success_distance before the tank ever empties.
+            success_rule=lambda c, length: ReachTarget(success_distance=c.success_distance),
+        )
+    )
+
 
 _register_builtin()
