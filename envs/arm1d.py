@@ -28,7 +28,11 @@ Potential (Eq. 5.2): ``D = |cos(q_target) - cos(q)|``; decreasing ``D`` feeds th
 sign of Eq. 5.1 is a typo, see the facts file). The task reward is ``-0.2 D_{t+1}``; the tank
 adds ``E_in - E_out - 2 (1 - E/Emax)`` (Eq. 5.4), ``+500`` and the episode's end when
 ``D < 0.01`` (``info["success"]``, paid by the wrapper with ``success_terminates``), and
-``-500`` with termination when the tank empties.
+``-500`` with termination when the tank empties. The tank charges the motor's joint torque
+``tau = 3 A`` N m (``data.actuator_force``; see the asset's note on the gain): ``tau dq``
+while motoring, ``m tau^2`` otherwise, so one full-torque step that does not move the arm
+forward (a stall, or the bounce of the light arm off a heavy box) costs 9 J, more than
+``Emax``, and empties the tank.
 
 Friction cone: MuJoCo's default pyramidal cone bounds a contact's friction force by a
 diamond in its tangent frame (here the world's x and y for the floor), ``|f_x| + |f_y| <=

@@ -177,8 +177,23 @@ def test_model_matches_the_facts():
     np.testing.assert_allclose(m.dof_frictionloss[0], 0.5)
     np.testing.assert_allclose(m.dof_damping[0], 0.1)
     np.testing.assert_allclose(m.dof_armature[0], 0.01)
-    np.testing.assert_allclose(m.actuator_gear[0, 0], 3)
     np.testing.assert_allclose(m.actuator_ctrlrange[0], [-1, 1])
+    # 3 N m per unit of ctrl, and data.actuator_force (what NEBWrapper charges the tank with)
+    # is that joint torque: gain 3 on gear 1. (A <motor gear="3"> would move the joint the
+    # same way, but its actuator_force would be ctrl, a third of the torque.)
+    np.testing.assert_allclose(m.actuator_gear[0], [1, 0, 0, 0, 0, 0])
+    assert m.actuator_gaintype[0] == mujoco.mjtGain.mjGAIN_FIXED
+    assert m.actuator_biastype[0] == mujoco.mjtBias.mjBIAS_NONE
+    assert m.actuator_dyntype[0] == mujoco.mjtDyn.mjDYN_NONE
+    np.testing.assert_allclose(m.actuator_gainprm[0, 0], 3)
+    d = mujoco.MjData(m)
+    d.ctrl[0] = -0.7
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(d.actuator_force[0], -2.1)
+    np.testing.assert_allclose(d.qfrc_actuator[0], -2.1)
+    d.ctrl[0] = 5.0  # clamped to the range: at most 3 N m
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(d.qfrc_actuator[0], 3.0)
     # Capsule of radius 0.1, length 0.75 at density 10, hinged at its end, at z = 0.2.
     arm = m.body("arm").id
     np.testing.assert_allclose(
@@ -390,6 +405,13 @@ def test_registry_builds_it_obs_eq_5_3_tank_and_success():
             d < 0.01,
         )
         np.testing.assert_allclose(nxt.reward, expected, atol=1e-4)
+        # Energy out is charged on the joint torque tau = 3 A N m (Eq. 3.3-3.5, m = 1).
+        executed = np.where(np.asarray(t0.depleted), 0.0, np.clip(np.asarray(action[:, 0]), -1, 1))
+        tau = 3.0 * executed
+        work = tau * (q - np.asarray(prev.pipeline_state.qpos[:, 0], np.float64))
+        np.testing.assert_allclose(
+            np.asarray(t.energy_out)[:, 0], np.where(work > 0, work, tau**2), rtol=1e-3, atol=1e-5
+        )
         # The layout of Eq. 5.3 (A_{t-1} in the task's part), env 0.
         o, qd = np.asarray(nxt.obs[0]), np.asarray(nxt.pipeline_state.qvel[0, 0])
         q_prev = np.asarray(prev.pipeline_state.qpos[0, 0])

@@ -1,8 +1,12 @@
 <!-- Experiment 2 (thesis Ch. 5): a 1-DOF arm in the XY plane at z = 0.2 m, and two free boxes
      in its path. One capsule link (radius 0.1 m, length 0.75 m, density 10 kg/m^3) hinged at
-     one end about z, unlimited. A motor of gear 3 with ctrl in [-1, 1], so |tau| <= 3 N m;
-     the 0.5 N m torque loss is the joint's frictionloss. RK4 at 0.01 s; the env takes 5
-     substeps per control step (0.05 s).
+     one end about z, unlimited. A motor of 3 N m per unit of ctrl, ctrl in [-1, 1], so
+     |tau| <= 3 N m; the 0.5 N m torque loss is the joint's frictionloss. RK4 at 0.01 s; the
+     env takes 5 substeps per control step (0.05 s).
+     The motor is written as gain 3 on gear 1 rather than MuJoCo's <motor gear="3">: the
+     joint torque is the same, but MuJoCo's data.actuator_force is gain * ctrl in the
+     actuator's own units and the joint gets gear * actuator_force, so only with gear 1 is
+     actuator_force (what NEBWrapper charges the tank with) the joint torque tau in N m.
      Boxes: half-sizes 0.1 x 0.1 x 0.2 m resting on the floor, centres at angles +-pi/4 and
      radius 0.5 sqrt 2 m (about (0.5, +-0.5)), axis-aligned. The mass written here (1 kg) is
      only the nominal one: the env replaces each box's mass (and, scaled with it, its
@@ -39,6 +43,6 @@
     </body>
   </worldbody>
   <actuator>
-    <motor name="motor" joint="hinge" gear="3" ctrllimited="true" ctrlrange="-1 1"/>
+    <general name="motor" joint="hinge" gear="1" gainprm="3" ctrllimited="true" ctrlrange="-1 1"/>
   </actuator>
 </mujoco>
