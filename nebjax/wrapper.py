@@ -7,8 +7,8 @@ The tank state lives in ``state.info["tank"]``, so ``jax.vmap`` over environment
 1. passivity layer on the action (Eq. 3.10); non-finite components become 0 and charge the
    whole budget (see :mod:`nebjax.tank`);
 2. physics step of the wrapped env;
-3. energy out from ``data.actuator_force`` and the actuated joints' positions before and
-   after (``actuator_trnid`` -> ``jnt_qposadr``), Eq. 3.3-3.6;
+3. energy out from the joint torques ``gear * data.actuator_force`` and the actuated joints'
+   positions before and after (``actuator_trnid`` -> ``jnt_qposadr``), Eq. 3.3-3.6;
 4. energy in from the task potential ``V(state)``, Eq. 3.7-3.9; tank update;
 5. augmented observation and reward (Sec. 3.3, or Eq. 7.2 with ``TankConfig.reward="hrl"``),
    termination or decoupling on depletion.
@@ -189,6 +189,9 @@ class NEBWrapper(Wrapper):
         self.num_actuators = int(mj_model.nu)
         self.tank = tank.validate(self.num_actuators)
         self.qpos_addresses = actuated_qpos_addresses(mj_model)
+        # Joint torque = gear * actuator force (a joint transmission's moment arm): the tank is
+        # charged in joint units, tau * dq and m tau^2, whatever the actuator's own units.
+        self.gear = np.asarray(mj_model.actuator_gear[:, 0], np.float32)
         self.ctrl_low, self.ctrl_high = control_bounds(mj_model)
         try:
             check_lookahead_actuators(mj_model)
@@ -300,7 +303,8 @@ class NEBWrapper(Wrapper):
         def simulate(ctrl):
             nstate = self.env.step(state, ctrl)
             # Non-finite commands reach the tank as NaN torques: they charge the whole budget.
-            torque = jnp.where(charged, jnp.nan, nstate.pipeline_state.actuator_force)
+            force = nstate.pipeline_state.actuator_force * self.gear
+            torque = jnp.where(charged, jnp.nan, force)
             potential_next = jnp.asarray(self.potential(nstate), jnp.float32)
             new_tank = tank_step(
                 c, tank, torque, q_prev, self._q(nstate), potential_prev, potential_next
