@@ -118,6 +118,18 @@ class DDPG:
             critic_opt=self.critic_tx.init(critic),
         )
 
+    def params_like(self, runs: int = 1) -> dict:
+        """Shapes of ``{"actor", "critic"}`` parameters (a checkpoint's ``params`` item),
+        stacked over ``runs`` when there are several, without computing any."""
+
+        def params(key):
+            agent = self.init(key)
+            return {"actor": agent.actor, "critic": agent.critic}
+
+        if runs == 1:
+            return jax.eval_shape(params, jax.ShapeDtypeStruct((2,), jnp.uint32))
+        return jax.eval_shape(jax.vmap(params), jax.ShapeDtypeStruct((runs, 2), jnp.uint32))
+
     def act(self, actor_params: dict, obs: jax.Array) -> jax.Array:
         return self.actor.apply(actor_params, obs)
 

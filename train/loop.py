@@ -256,17 +256,8 @@ class Trainer:
         return np.repeat(np.asarray(values, np.float32), self.config.seeds) if values else None
 
     def params_like(self) -> dict:
-        """Shapes of a checkpoint's ``params`` item (``{"actor", "critic"}``, stacked over
-        runs when there are several), without building any state."""
-
-        def params(key):
-            agent = self.ddpg.init(key)
-            return {"actor": agent.actor, "critic": agent.critic}
-
-        key = jax.ShapeDtypeStruct((2,), jnp.uint32)
-        if self.config.runs > 1:
-            params, key = jax.vmap(params), jax.ShapeDtypeStruct((self.config.runs, 2), jnp.uint32)
-        return jax.eval_shape(params, key)
+        """Shapes of a checkpoint's ``params`` item for this run (see ``DDPG.params_like``)."""
+        return self.ddpg.params_like(self.config.runs)
 
     def init(self, key: jax.Array, sweep: jax.Array | None = None) -> LoopState:
         k_agent, k_env, k_run = jax.random.split(key, 3)

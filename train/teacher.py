@@ -59,15 +59,7 @@ def teacher_value(run_dir: str, env: str, run: int = 0) -> Callable:
         raise ValueError(f"--teacher_run {run}: the teacher has {runs} runs")
     neb = envs.make(env, tank=saved["tank"] or None, **saved["env"])
     ddpg = DDPG(LearnerConfig(**learner), neb.observation_size, neb.action_size)
-
-    def params(key):
-        agent = ddpg.init(key)
-        return {"actor": agent.actor, "critic": agent.critic}
-
-    key = jax.ShapeDtypeStruct((2,), jnp.uint32)
-    if runs > 1:
-        params, key = jax.vmap(params), jax.ShapeDtypeStruct((runs, 2), jnp.uint32)
-    _, loaded = checkpoint.restore_params(run_dir, jax.eval_shape(params, key))
+    _, loaded = checkpoint.restore_params(run_dir, ddpg.params_like(runs))
     if runs > 1:
         loaded = jax.tree.map(lambda x: x[run], loaded)
     loaded = jax.tree.map(np.asarray, loaded)  # constants of the student's program
