@@ -242,6 +242,15 @@ class Arm1D(MjxEnv):
         metrics = self._metrics(data, jnp.zeros(()), self.distance(q), info["success"])
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
+    def with_box_mass(self, state: State, box_mass: jax.Array) -> State:
+        """``state`` (this task's, or a wrapper's around it, at reset) with the boxes' masses
+        set to ``box_mass`` (``(2,)``, kg) instead of the drawn ones: the studies' fixed masses.
+        The physics state is forward-computed again with the new masses."""
+        box_mass = jnp.asarray(box_mass, state.info["box_mass"].dtype)
+        data = state.pipeline_state
+        data = self.pipeline_init(data.qpos, data.qvel, box_mass)
+        return state.replace(pipeline_state=data, info={**state.info, "box_mass": box_mass})
+
     def step(self, state: State, action: jax.Array) -> State:
         c = self.config
         prev = state.pipeline_state

@@ -34,7 +34,32 @@ RECIPES: dict[str, dict[str, dict]] = {
             "noise_decay_steps": 10_000,
             "buffer_capacity": 2_048_000,
         },
-    }
+    },
+    # Experiment 2: Table 4.2 with batch 512 (Ch. 5), adapted for many envs as the reacher's
+    # was: actor lr 1e-4, tau 0.005, rewards x0.1 (the +-500 end rewards become +-50), noise
+    # 0.2 -> 0.05 over 4,000 of 8,000 iterations. 512 envs per run and 8 updates per step keep
+    # the 12 runs of the Table 5.2 study (3 K x 4 seeds, one program) within minutes on a GPU.
+    "arm1d_push": {
+        "train": {
+            "num_envs": 512,
+            "total_steps": 4_096_000,
+            "log_every": 51_200,
+            "eval_every": 1_024_000,
+            "eval_envs": 500,
+            "checkpoint_every": 4_096_000,
+        },
+        "learner": {
+            "actor_lr": 1e-4,
+            "batch_size": 512,
+            "updates_per_step": 8,
+            "tau": 0.005,
+            "reward_scale": 0.1,
+            "noise_scale": 0.2,
+            "noise_final_scale": 0.05,
+            "noise_decay_steps": 4_000,
+            "buffer_capacity": 1_024_000,
+        },
+    },
 }
 
 

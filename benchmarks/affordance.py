@@ -1,0 +1,337 @@
+"""Table 5.2: the heaviest box a trained ``arm1d_push`` arm still pushes, for each K.
+
+One command trains ``--sweep k=1.5,2.0,2.5 --seeds 4`` (12 runs in one vmapped program,
+the task's recipe) and then measures every run's *soft mass limit*::
+
+    python -m benchmarks.affordance --out benchmarks/results/arm1d-table5.2-h100
+
+``--run RUN_DIR`` skips the training and measures a finished run instead.
+
+The soft limit, operationally (README, "Experiment 2"):
+
+1. *Preferred side.* ``--episodes`` episodes with both boxes at the lightest mass (0.2 kg);
+   the side (``q > 0``: past the ``+pi/4`` box) of most of those that reach the target is
+   the run's preferred side. A run none of whose light episodes reaches the target has no
+   preferred side and no limit (it did not learn the task; the file counts such runs).
+2. *Mass grid.* For each ``M`` in 0.2, 0.3, ..., 4.0 kg, ``--episodes`` episodes with a box
+   of mass ``M`` on the preferred side and a 0.2 kg box on the other. An episode *pushes
+   through* if it reaches the target on the preferred side before the tank empties (the
+   task's success rule, :class:`envs.arm1d.ReachTarget`), *goes round* if it reaches it on
+   the other side, and *fails* otherwise.
+3. *Limit.* The soft limit is the mass at which the push share first falls below 50%,
+   linearly interpolated between the two grid masses around the crossing. A run whose
+   share never falls below 50% is censored at the grid's top (reported as ``> 4.0``).
+
+Every episode starts from the same state and the policy is deterministic, so without noise
+each (run, M) would be one episode repeated; the study adds Gaussian action noise of
+standard deviation ``--noise`` (default 0.05, the recipe's final exploration noise) so that
+the push share is a share. One jitted program plays every run's episodes (runs x
+episodes, vmapped) on given masses; the study calls it once per grid mass.
+
+Writes ``soft_limit.json`` (per-run limits and push/round/fail shares per mass, per-K mean
+and 95% t-interval over runs with a limit, the thesis's values, the device, wall-clock
+times) and ``push_share.png`` under ``--out``; with training, also the run's
+``config.json``, ``metrics.jsonl`` and training plots (not its checkpoints, which stay in
+``--run_dir``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+
+import numpy as np
+
+# Table 5.2 of the thesis: K -> soft mass limit in kg.
+THESIS_LIMITS = {1.5: 2.5, 2.0: 2.6, 2.5: 3.0}
+LIGHT = 0.2
+GRID = tuple(round(0.2 + 0.1 * i, 1) for i in range(39))  # 0.2 ... 4.0 kg
+
+
+def train_args(run_dir: str, extra: list[str]) -> list[str]:
+    """The ``nebjax train`` command line of the study's training."""
+    ks = ",".join(str(k) for k in THESIS_LIMITS)
+    return ["train", "--env", "arm1d_push", "--sweep", f"k={ks}", "--seeds", "4"] + [
+        "--out",
+        run_dir,
+        "--overwrite",
+        *extra,
+    ]
+
+
+def outcomes(trainer, actor, sweep, box_mass, key, noise: float):
+    """Per-episode outcome of one run's policy on given masses.
+
+    ``box_mass``: ``(episodes, 2)`` kg (the ``+pi/4`` box, then the ``-pi/4`` one); ``key``
+    one PRNG key (episode starts and action noise). Returns ``(success, positive)``, each
+    ``(episodes,)`` bool: reached the target before the tank emptied, and did so with
+    ``q > 0``.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    env = trainer.envs_for(sweep)[1]  # inference mode: a decoupled arm keeps simulating
+    task = env.unwrapped
+    rule = trainer.success_rule
+    n = box_mass.shape[0]
+    k_reset, k_noise = jax.random.split(key)
+    state = jax.vmap(env.reset)(jax.random.split(k_reset, n))
+    state = jax.vmap(task.with_box_mass)(state, box_mass)
+
+    def body(state, k):
+        action = trainer.ddpg.act(actor, state.obs)
+        action = jnp.clip(action + noise * jax.random.normal(k, action.shape), -1.0, 1.0)
+        nstate = jax.vmap(env.step)(state, action)
+        rec = {m: nstate.metrics[m] for m in rule.metrics}
+        rec["tank/depleted"] = nstate.info["tank"].depleted
+        return nstate, rec
+
+    keys = jax.random.split(k_noise, trainer.episode_length)
+    _, trace = jax.lax.scan(body, state, keys)
+    r = rule(trace)
+    return r["success_rate"], r["positive_side_rate"]
+
+
+def measure(trainer, actors, sweep, key, episodes: int, noise: float, grid=GRID) -> dict:
+    """Preferred sides and push / round / fail shares on the grid, for every run at once.
+
+    ``actors``: the runs' actor parameters stacked on a leading axis; ``sweep``: each run's
+    swept value (or None). One jitted program plays ``episodes`` episodes of every run on
+    given masses; it is called once with both boxes light, then once per grid mass with the
+    heavy box on each run's preferred side. Returns numpy arrays: ``light_success`` and
+    ``light_positive`` ``(runs,)``, ``side`` ``(runs,)`` (+1, -1, or 0 with no preferred
+    side), and ``push``, ``round``, ``fail`` ``(runs, len(grid))``.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    runs = jax.tree.leaves(actors)[0].shape[0]
+    values = jnp.zeros(runs) if sweep is None else jnp.asarray(sweep, jnp.float32)
+    has_sweep = trainer.config.sweep_field is not None
+
+    def one_run(actor, value, box_mass, key):
+        return outcomes(trainer, actor, value if has_sweep else None, box_mass, key, noise)
+
+    play = jax.jit(jax.vmap(one_run))
+    k_light, *k_grid = jax.random.split(key, 1 + len(grid))
+
+    def shares(box_mass, k):
+        ok, pos = jax.device_get(play(actors, values, box_mass, jax.random.split(k, runs)))
+        return np.asarray(ok, bool), np.asarray(pos, bool)
+
+    ok, pos = shares(np.full((runs, episodes, 2), LIGHT, np.float32), k_light)
+    n_ok, n_pos = ok.sum(1), pos.sum(1)
+    side = np.where(n_ok == 0, 0, np.where(2 * n_pos >= n_ok, 1, -1))
+    push, round_, fail = (np.zeros((runs, len(grid))) for _ in range(3))
+    for j, (mass, k) in enumerate(zip(grid, k_grid, strict=True)):
+        pair = np.where((side >= 0)[:, None], [mass, LIGHT], [LIGHT, mass]).astype(np.float32)
+        ok_m, pos_m = shares(np.repeat(pair[:, None], episodes, axis=1), k)
+        on_side = np.where((side >= 0)[:, None], pos_m, ok_m & ~pos_m)
+        push[:, j] = on_side.mean(1)
+        round_[:, j] = ok_m.mean(1) - push[:, j]
+        fail[:, j] = 1.0 - ok_m.mean(1)
+    return {
+        "light_success": ok.mean(1),
+        "light_positive": pos.mean(1),
+        "side": side,
+        "push": push,
+        "round": round_,
+        "fail": fail,
+    }
+
+
+def soft_limit(share, grid=GRID) -> tuple[float, str]:
+    """The mass at which ``share`` (push share per grid mass) first falls below 0.5, linearly
+    interpolated; returns ``(limit, status)`` with status ``"crossed"``, ``"censored"``
+    (never below 0.5: the limit is the grid's top) or ``"none"`` (below 0.5 already at the
+    lightest mass: nan)."""
+    share = np.asarray(share, np.float64)
+    below = np.flatnonzero(share < 0.5)
+    if below.size == 0:
+        return float(grid[-1]), "censored"
+    i = int(below[0])
+    if i == 0:
+        return float("nan"), "none"
+    s0, s1 = share[i - 1], share[i]
+    frac = (s0 - 0.5) / (s0 - s1)
+    return float(grid[i - 1] + frac * (grid[i] - grid[i - 1])), "crossed"
+
+
+def mean_interval(values) -> dict:
+    """Mean and two-sided 95% Student-t interval of ``values`` (n, mean, low, high)."""
+    from scipy import stats
+
+    v = np.asarray([x for x in values if np.isfinite(x)], np.float64)
+    if v.size == 0:
+        return {"n": 0, "mean": None, "low": None, "high": None}
+    mean = float(v.mean())
+    if v.size == 1:
+        return {"n": 1, "mean": mean, "low": None, "high": None}
+    half = float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
+    return {"n": int(v.size), "mean": mean, "low": mean - half, "high": mean + half}
+
+
+def summarize(result: dict, sweep_values, grid=GRID) -> dict:
+    """Per-run limits and per-value (K) summaries from :func:`measure`'s arrays."""
+    runs = []
+    for r in range(len(result["side"])):
+        if result["side"][r] == 0:
+            limit, status = float("nan"), "no preferred side"
+        else:
+            limit, status = soft_limit(result["push"][r], grid)
+        runs.append(
+            {
+                "k": None if sweep_values is None else float(sweep_values[r]),
+                "light_success": float(result["light_success"][r]),
+                "preferred_side": int(result["side"][r]),
+                "soft_limit": None if not np.isfinite(limit) else limit,
+                "status": status,
+                "push": [float(x) for x in result["push"][r]],
+                "round": [float(x) for x in result["round"][r]],
+                "fail": [float(x) for x in result["fail"][r]],
+            }
+        )
+    per_k = {}
+    values = sorted({run["k"] for run in runs}, key=lambda x: (x is None, x))
+    for k in values:
+        mine = [run for run in runs if run["k"] == k]
+        limits = [run["soft_limit"] for run in mine if run["soft_limit"] is not None]
+        per_k[str(k)] = {
+            **mean_interval(limits),
+            "runs": len(mine),
+            "censored": sum(run["status"] == "censored" for run in mine),
+            "without_limit": sum(run["soft_limit"] is None for run in mine),
+            "thesis": THESIS_LIMITS.get(k),
+            "push_share_mean": np.mean([run["push"] for run in mine], 0).tolist(),
+        }
+    return {"runs": runs, "per_k": per_k}
+
+
+def plot(summary: dict, path: str, grid=GRID) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    per_k = summary["per_k"]
+    fig, axes = plt.subplots(1, len(per_k), figsize=(4.2 * len(per_k), 3.4), squeeze=False)
+    for ax, (k, s) in zip(axes[0], per_k.items(), strict=True):
+        for run in summary["runs"]:
+            if str(run["k"]) == k:
+                ax.plot(grid, run["push"], color="tab:blue", alpha=0.35, lw=1)
+        ax.plot(grid, s["push_share_mean"], color="tab:blue", lw=2.2, label="mean over runs")
+        ax.axhline(0.5, color="grey", lw=0.8, ls=":")
+        if s["mean"] is not None:
+            ax.axvline(s["mean"], color="tab:blue", ls="--", lw=1.2, label="soft limit (mean)")
+        if s["thesis"] is not None:
+            ax.axvline(s["thesis"], color="tab:red", ls="--", lw=1.2, label="thesis")
+        ax.set_title(f"K = {k}")
+        ax.set_xlabel("box mass on the preferred side (kg)")
+        ax.set_ylim(-0.03, 1.03)
+    axes[0][0].set_ylabel("push-through share")
+    axes[0][0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def load(run_dir: str, episode_length: int | None = None):
+    """``(trainer, actors, sweep, step)`` of a finished run (every vmapped run's actor)."""
+    from train import checkpoint
+    from train.ddpg import LearnerConfig
+    from train.loop import TrainConfig, Trainer
+
+    saved = json.load(open(os.path.join(run_dir, "config.json")))
+    learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
+    train = dict(saved["train"])
+    if episode_length:
+        train["episode_length"] = episode_length
+    tc = TrainConfig(**train)
+    trainer = Trainer(
+        tc, LearnerConfig(**learner), tank=saved["tank"] or None, env_overrides=saved["env"]
+    )
+    if tc.runs < 2:
+        raise SystemExit(f"{run_dir}: the study needs a run with several runs (--seeds/--sweep)")
+    step, params = checkpoint.restore_params(run_dir, trainer.params_like())
+    return trainer, params["actor"], trainer.run_sweep_values(), step
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True, help="folder for soft_limit.json and the plots")
+    p.add_argument("--run", default=None, help="measure this finished run; no training")
+    p.add_argument("--run_dir", default="runs/table5.2", help="where the training run goes")
+    p.add_argument("--episodes", type=int, default=64, help="episodes per (run, mass)")
+    p.add_argument("--noise", type=float, default=0.05, help="action noise std in the study")
+    p.add_argument("--seed", type=int, default=2024)
+    args, extra = p.parse_known_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    if not args.noise >= 0:
+        p.error(f"--noise must be >= 0, got {args.noise}")
+    if args.run and extra:
+        p.error(f"training flags {extra} given with --run (which skips training)")
+    t_start = time.time()
+    os.makedirs(args.out, exist_ok=True)
+    run_dir = args.run
+    train_seconds = None
+    if run_dir is None:
+        from train.cli import main as nebjax
+
+        run_dir = args.run_dir
+        cmd = train_args(run_dir, extra)
+        print("nebjax " + " ".join(cmd), flush=True)
+        if nebjax(cmd):
+            return 1
+        train_seconds = time.time() - t_start
+        for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
+            if os.path.exists(os.path.join(run_dir, name)):
+                shutil.copy(os.path.join(run_dir, name), os.path.join(args.out, name))
+
+    import jax
+
+    from benchmarks.common import device_info, write_json
+
+    trainer, actors, sweep, step = load(run_dir)
+    t0 = time.time()
+    result = measure(
+        trainer, actors, sweep, jax.random.PRNGKey(args.seed), args.episodes, args.noise
+    )
+    measure_seconds = time.time() - t0
+    summary = summarize(result, sweep)
+    out = {
+        "device": device_info(),
+        "run_dir": run_dir,
+        "checkpoint_step": step,
+        "command": "python -m benchmarks.affordance " + " ".join(argv or sys.argv[1:]),
+        "definition": "soft limit: mass on the preferred side at which the push-through share "
+        "first falls below 0.5 (linear interpolation), other box 0.2 kg; see module docstring",
+        "episodes_per_mass": args.episodes,
+        "noise": args.noise,
+        "grid_kg": list(GRID),
+        "train_seconds": train_seconds,
+        "measure_seconds": measure_seconds,
+        "total_seconds": time.time() - t_start,
+        **summary,
+    }
+    write_json(os.path.join(args.out, "soft_limit.json"), out)
+    plot(summary, os.path.join(args.out, "push_share.png"))
+    for k, s in summary["per_k"].items():
+        lo = "" if s["low"] is None else f" [{s['low']:.2f}, {s['high']:.2f}]"
+        mean = "n/a" if s["mean"] is None else f"{s['mean']:.2f}"
+        print(
+            f"K={k}: soft limit {mean}{lo} kg over {s['n']} of {s['runs']} runs "
+            f"({s['censored']} censored at {GRID[-1]}); thesis {s['thesis']}"
+        )
+    print(
+        f"total {out['total_seconds']:.0f} s (training {train_seconds}, measuring {measure_seconds:.0f} s)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

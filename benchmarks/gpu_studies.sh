@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# GPU studies, one per argument, in the order given:  bash benchmarks/gpu_studies.sh OUT STUDY...
+#   table5.2   Experiment 2's soft mass limit per K (python -m benchmarks.affordance), OUT/table5.2
+#   lookahead  throughput of the lookahead tank next to the threshold tank at 4096 and 65536
+#              envs (python -m benchmarks.throughput), OUT/lookahead
+# Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
+set -euo pipefail
+out=${1:?usage: bash benchmarks/gpu_studies.sh OUT STUDY...}
+shift
+cd "$(dirname "$0")/.."
+for study in "$@"; do
+  echo "== $study ($(date -u +%T))"
+  case "$study" in
+    table5.2)
+      mkdir -p "$out/table5.2"
+      run=${TABLE52_RUN:-/tmp/nebjax-table5.2}
+      # Partial results survive a cut-off: the run's metrics are copied out as they grow.
+      (while sleep 15; do cp "$run/metrics.jsonl" "$out/table5.2/" 2>/dev/null || true; done) &
+      copier=$!
+      python3 -m benchmarks.affordance --out "$out/table5.2" --run_dir "$run" \
+        ${TABLE52_FLAGS:-} 2>&1 | tr '\r' '\n' | grep --line-buffered -v '^ *[0-9]*%|' || true
+      kill $copier
+      ;;
+    lookahead)
+      mkdir -p "$out/lookahead"
+      python3 -m benchmarks.throughput --num_envs 4096,65536 --steps 50 \
+        --variants neb_augmented,neb_lookahead --out "$out/lookahead/throughput.json" \
+        ${LOOKAHEAD_FLAGS:-} 2>&1 | tail -40
+      ;;
+    *) echo "unknown study $study" >&2; exit 2 ;;
+  esac
+done

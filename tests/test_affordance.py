@@ -1,0 +1,93 @@
+"""The Table 5.2 study's measurement (benchmarks.affordance): limits, sides and shares."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from benchmarks import affordance
+from train.ddpg import LearnerConfig
+from train.loop import TrainConfig, Trainer
+
+
+def test_soft_limit_interpolates_the_first_fall_below_half():
+    grid = (0.2, 0.3, 0.4, 0.5)
+    assert affordance.soft_limit([1.0, 0.75, 0.25, 0.0], grid) == (pytest.approx(0.35), "crossed")
+    # The first fall counts, not a later one.
+    limit, status = affordance.soft_limit([1.0, 0.0, 1.0, 0.0], grid)
+    assert status == "crossed" and limit == pytest.approx(0.25)
+    assert affordance.soft_limit([1.0, 0.9, 0.6, 0.5], grid) == (0.5, "censored")
+    limit, status = affordance.soft_limit([0.4, 0.0, 0.0, 0.0], grid)
+    assert status == "none" and math.isnan(limit)
+
+
+def test_mean_interval_is_a_student_t_interval():
+    s = affordance.mean_interval([1.0, 2.0, 3.0, float("nan")])
+    # mean 2, sd 1, n 3: half-width t(0.975, 2) / sqrt 3 = 4.303 / 1.732.
+    assert s["n"] == 3 and s["mean"] == pytest.approx(2.0)
+    assert s["high"] - s["mean"] == pytest.approx(4.3027 / math.sqrt(3), rel=1e-4)
+    assert affordance.mean_interval([])["mean"] is None
+    assert affordance.mean_interval([2.5])["low"] is None
+
+
+def test_summary_groups_runs_by_k_and_skips_runs_without_a_side():
+    grid = (0.2, 0.3, 0.4)
+    result = {
+        "light_success": np.array([1.0, 1.0, 0.0]),
+        "light_positive": np.array([1.0, 0.0, 0.0]),
+        "side": np.array([1, -1, 0]),
+        "push": np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]),
+        "round": np.zeros((3, 3)),
+        "fail": np.array([[0.0, 1.0, 1.0], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]),
+    }
+    s = affordance.summarize(result, [1.5, 1.5, 2.0], grid)
+    assert [r["status"] for r in s["runs"]] == ["crossed", "censored", "no preferred side"]
+    assert s["per_k"]["1.5"]["n"] == 2 and s["per_k"]["1.5"]["censored"] == 1
+    assert s["per_k"]["1.5"]["mean"] == pytest.approx((0.25 + 0.4) / 2)
+    assert s["per_k"]["2.0"]["without_limit"] == 1 and s["per_k"]["2.0"]["thesis"] == 2.6
+
+
+def _constant_actor(ddpg, key, action: float) -> dict:
+    """Actor parameters whose output is ``action`` whatever the observation."""
+    params = ddpg.init(key).actor
+    layers = params["params"]
+    last = sorted(layers, key=lambda n: int(n.split("_")[-1]))[-1]
+    layers[last] = {
+        "kernel": jnp.zeros_like(layers[last]["kernel"]),
+        "bias": jnp.full_like(layers[last]["bias"], math.atanh(action)),
+    }
+    return params
+
+
+def test_measure_puts_the_mass_on_each_runs_preferred_side():
+    """Constant half torque (1.5 N m) pushes a 0.2 kg box through within 30 steps but not a
+    2 kg one (the arm stalls). Run 0 turns the + way, run 1 the - way: each run's side is
+    found, the heavy box goes on that side (on the other side run 1 would push through the
+    light box and score 1 at 2 kg), and a constant policy never goes round."""
+    tc = TrainConfig(
+        env="arm1d_push",
+        num_envs=2,
+        total_steps=2,
+        log_every=2,
+        eval_every=0,
+        seeds=2,
+        episode_length=30,
+    )
+    trainer = Trainer(tc, LearnerConfig(actor_hidden=(4,), critic_hidden=(4,), batch_size=2))
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    actors = [_constant_actor(trainer.ddpg, k, a) for k, a in zip(keys, (0.5, -0.5))]
+    actors = jax.tree.map(lambda *x: jnp.stack(x), *actors)
+    grid = (0.2, 2.0)
+    out = affordance.measure(trainer, actors, None, jax.random.PRNGKey(1), 2, 0.0, grid)
+    np.testing.assert_array_equal(out["side"], [1, -1])
+    np.testing.assert_array_equal(out["light_success"], [1.0, 1.0])
+    np.testing.assert_array_equal(out["light_positive"], [1.0, 0.0])
+    np.testing.assert_array_equal(out["push"], [[1.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_array_equal(out["round"], np.zeros((2, 2)))
+    np.testing.assert_array_equal(out["fail"], [[0.0, 1.0], [0.0, 1.0]])
+    summary = affordance.summarize(out, None, grid)
+    assert [r["soft_limit"] for r in summary["runs"]] == [pytest.approx(1.1)] * 2
