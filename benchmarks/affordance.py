@@ -328,7 +328,8 @@ def main(argv=None) -> int:
             f"({s['censored']} censored at {GRID[-1]}); thesis {s['thesis']}"
         )
     print(
-        f"total {out['total_seconds']:.0f} s (training {train_seconds}, measuring {measure_seconds:.0f} s)"
+        f"total {out['total_seconds']:.0f} s (training {train_seconds} s, "
+        f"measuring {measure_seconds:.0f} s)"
     )
     return 0
 

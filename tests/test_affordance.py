@@ -79,7 +79,7 @@ def test_measure_puts_the_mass_on_each_runs_preferred_side():
     )
     trainer = Trainer(tc, LearnerConfig(actor_hidden=(4,), critic_hidden=(4,), batch_size=2))
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    actors = [_constant_actor(trainer.ddpg, k, a) for k, a in zip(keys, (0.5, -0.5))]
+    actors = [_constant_actor(trainer.ddpg, k, a) for k, a in zip(keys, (0.5, -0.5), strict=True)]
     actors = jax.tree.map(lambda *x: jnp.stack(x), *actors)
     grid = (0.2, 2.0)
     out = affordance.measure(trainer, actors, None, jax.random.PRNGKey(1), 2, 0.0, grid)
