@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import jax
@@ -239,3 +240,40 @@ def test_sweep_with_seeds_is_value_major_and_bad_sweeps_are_named():
             _tiny(8, sweep=bad)
     with pytest.raises(SystemExit, match="feeding_coefficient"):  # a negative K, before JAX runs
         main(["train", "--sweep", "k=5,-1", "--out", "/tmp/nebjax-never-written"])
+
+
+def test_learner_sweep_runs_equal_plain_runs_with_each_value():
+    """``--sweep learner.actor_lr=1e-4,3e-3``: one program; each run equals its plain run."""
+    learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
+    tc = _tiny(16, sweep="learner.actor_lr=1e-4,3e-3")
+    assert (tc.sweep_group, tc.sweep_field, tc.runs) == ("learner", "actor_lr", 2)
+    sweep = Trainer(tc, learner)
+    fn = sweep.chunk_fn()
+    ls = sweep.init_runs()
+    for _ in range(2):
+        ls, _ = fn(ls)
+    # The step size reaches the updates: the runs' actors (same seed) moved apart.
+    a0 = jax.tree.leaves(ls.agent.actor)[0]
+    assert not np.allclose(a0[0], a0[1])
+    # Run 1 is the plain run with actor_lr 3e-3 (so run 0 cannot be: its actor differs).
+    plain = Trainer(_tiny(16), dataclasses.replace(learner, actor_lr=3e-3))
+    pfn = plain.chunk_fn()
+    ref = plain.init_runs()
+    for _ in range(2):
+        ref, _ = pfn(ref)
+    pairs = zip(jax.tree.leaves(ls.agent), jax.tree.leaves(ref.agent), strict=True)
+    for a, b in pairs:
+        np.testing.assert_allclose(a[1], b, rtol=1e-4, atol=1e-6)
+
+
+def test_bad_learner_sweeps_are_named_before_compiling():
+    for bad, match in (
+        ("learner.batch_size=8,16", "traceable learner field"),
+        ("learner.nope=1", "traceable learner field"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            _tiny(8, sweep=bad)
+    with pytest.raises(ValueError, match="learner.gamma"):
+        Trainer(_tiny(8, sweep="learner.gamma=0.9,1.5"), LearnerConfig(batch_size=8))
+    with pytest.raises(SystemExit, match="learner.tau"):
+        main(["train", "--sweep", "learner.tau=0.1,0", "--out", "/tmp/nebjax-never-written"])

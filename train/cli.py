@@ -148,7 +148,10 @@ def build_configs(train: dict, learner: dict, tank: dict, env: dict):
         spec = envs.spec(tc.env)
         base = resolve_tank(spec.tank, tank).validate()
         for value in tc.sweep_values:
-            dataclasses.replace(base, **{tc.sweep_field: value}).validate()
+            if tc.sweep_group == "learner":
+                dataclasses.replace(lc, **{tc.sweep_field: value})
+            else:
+                dataclasses.replace(base, **{tc.sweep_field: value}).validate()
         spec.task_config(**env)
     except (ValueError, TypeError) as e:
         raise SystemExit(f"nebjax: error: {e}") from None
@@ -502,7 +505,8 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
         out["note"] = f"{tc.env} has no success rule: no success rate"
     out.update(step=step, episodes=args.episodes, obstacles=args.obstacles, seeds=seeds)
     if tc.sweep:
-        out["sweep"] = {tc.sweep_field: [float(v) for v in trainer.run_sweep_values()]}
+        name = f"learner.{tc.sweep_field}" if tc.sweep_group == "learner" else tc.sweep_field
+        out["sweep"] = {name: [float(v) for v in trainer.run_sweep_values()]}
     name = f"eval{'_obstacles' if args.obstacles else ''}.json"
     _atomic_json(os.path.join(args.run_dir, name), out)
     if seeds > 1:

@@ -16,6 +16,19 @@ from train.replay import Transition
 NoiseKind = Literal["gaussian", "ou"]
 
 
+# Learner fields that may be traced (``--sweep learner.actor_lr=1e-4,3e-4``): numbers used
+# only inside the jitted program. Sizes, counts and schedules' lengths stay static.
+TRACEABLE = (
+    "actor_lr",
+    "critic_lr",
+    "gamma",
+    "tau",
+    "reward_scale",
+    "noise_scale",
+    "noise_final_scale",
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class LearnerConfig:
     """DDPG settings; defaults are Table 4.2 and the thesis's layer sizes.
@@ -56,6 +69,10 @@ class LearnerConfig:
     critic_hidden: tuple[int, ...] = (400, 300)
 
     def __post_init__(self):
+        # A copy holding a traced value (one run's value of a --sweep learner.* field, made
+        # inside the vmapped program) skips the checks; the concrete values were checked.
+        if any(isinstance(getattr(self, f), jax.core.Tracer) for f in TRACEABLE):
+            return
         checks = {
             "actor_lr": self.actor_lr > 0,
             "critic_lr": self.critic_lr > 0,

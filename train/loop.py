@@ -4,7 +4,8 @@ One *iteration* steps all ``num_envs`` envs once (``num_envs`` env steps), inser
 transitions into the replay buffer and takes ``updates_per_step`` gradient steps. A *chunk*
 of iterations is one jitted scan; the host runs only between chunks (logging, evaluation,
 checkpoints). ``--seeds N`` vmaps whole runs over a leading run axis; ``--sweep k=5,15``
-adds one run per value of a tank field (``seeds`` each), the value traced, not compiled in.
+adds one run per value of a tank field (``seeds`` each), ``--sweep learner.tau=0.005,0.05``
+of a learner field, the value traced, not compiled in.
 On a device mesh the envs and the buffer are sharded along the ``data`` axis and the
 parameters replicated; XLA then averages the gradients over devices (the mesh is the only
 place devices appear).
@@ -28,7 +29,7 @@ import envs
 from envs.registry import TANK_ALIASES, tank_fields
 from nebjax.tank import STATIC_FIELDS
 from nebjax.wrapper import AutoResetWrapper, with_tank
-from train.ddpg import DDPG, AgentState, LearnerConfig
+from train.ddpg import DDPG, TRACEABLE, AgentState, LearnerConfig
 from train.replay import ReplayBuffer, Transition, buffer_init, buffer_insert, buffer_sample
 from train.teacher import check_teacher, teacher_potential
 
@@ -55,7 +56,7 @@ class TrainConfig:
       stop_when_solved: stop once ``solved_seeds`` runs have reached ``solve_rate``.
       solved_seeds: with stop_when_solved, how many runs must have solved; 0: all.
       sweep: ``FIELD=V1,V2,...``: one vmapped run per value (x seeds) of a traced tank
-        field, e.g. ``k=5,15``.
+        field (``k=5,15``) or learner field (``learner.actor_lr=1e-4,3e-4``).
       teacher: a run directory of the same env whose frozen critic is the tank's potential
         (teacher-critic feeding, Sec. 7.4); empty: the task's potential.
       teacher_run: which run (seed) of a multi-run teacher to take.
@@ -117,11 +118,22 @@ class TrainConfig:
                 )
 
     @property
-    def sweep_field(self) -> str | None:
-        """The swept tank field (aliases such as ``k`` resolved), or None."""
+    def sweep_group(self) -> str | None:
+        """``"tank"`` or ``"learner"``: which config the swept field belongs to; None."""
         if not self.sweep:
             return None
-        name = self.sweep.split("=", 1)[0].strip().removeprefix("tank.")
+        return "learner" if self.sweep.strip().startswith("learner.") else "tank"
+
+    @property
+    def sweep_field(self) -> str | None:
+        """The swept field's name in its config (tank aliases such as ``k`` resolved), or
+        None."""
+        if not self.sweep:
+            return None
+        name = self.sweep.split("=", 1)[0].strip()
+        if self.sweep_group == "learner":
+            return name.removeprefix("learner.")
+        name = name.removeprefix("tank.")
         return TANK_ALIASES.get(name, name)
 
     @property
@@ -129,12 +141,17 @@ class TrainConfig:
         """The swept values, ``()`` without a sweep."""
         if not self.sweep:
             return ()
-        name, sep, values = self.sweep.partition("=")
-        fields = [f for f in tank_fields() if f not in STATIC_FIELDS]
-        if not sep or self.sweep_field not in fields:
+        _, sep, values = self.sweep.partition("=")
+        if self.sweep_group == "learner":
+            fields = [f"learner.{f}" for f in TRACEABLE]
+            ok = self.sweep_field in TRACEABLE
+        else:
+            fields = [f for f in tank_fields() if f not in STATIC_FIELDS] + sorted(TANK_ALIASES)
+            ok = self.sweep_field in fields
+        if not sep or not ok:
             raise ValueError(
-                f"--sweep must be FIELD=V1,V2,... with FIELD a numeric tank field or alias "
-                f"({fields + sorted(TANK_ALIASES)}), got {self.sweep!r}"
+                f"--sweep must be FIELD=V1,V2,... with FIELD a numeric tank field or alias, or "
+                f"a traceable learner field ({fields}), got {self.sweep!r}"
             )
         try:
             out = tuple(float(v) for v in values.split(","))
@@ -212,9 +229,12 @@ class Trainer:
             config.env, tank=tank, mode="inference", on_depletion="continue", **overrides
         )
         for value in config.sweep_values:  # concrete checks; the traced copies skip them
-            dataclasses.replace(self.neb_env.tank, **{config.sweep_field: value}).validate(
-                self.neb_env.num_actuators
-            )
+            if config.sweep_group == "learner":
+                dataclasses.replace(learner, **{config.sweep_field: value})
+            else:
+                dataclasses.replace(self.neb_env.tank, **{config.sweep_field: value}).validate(
+                    self.neb_env.num_actuators
+                )
         self.success_rule = envs.success_rule(
             config.env, self.eval_env.unwrapped.config, self.episode_length
         )
@@ -239,14 +259,23 @@ class Trainer:
     # ---- state -------------------------------------------------------------------------
     def envs_for(self, sweep: jax.Array | None):
         """(training env, evaluation env) with this run's value of the swept tank field."""
-        if sweep is None:
+        if sweep is None or self.config.sweep_group != "tank":
             return self.env, self.eval_env
         values = {self.config.sweep_field: sweep}
         return with_tank(self.env, **values), with_tank(self.eval_env, **values)
 
+    def learner_for(self, sweep: jax.Array | None) -> tuple[LearnerConfig, DDPG]:
+        """The learner's settings and DDPG with this run's value of a swept learner field
+        (traced inside the vmapped program: Adam's step size, gamma, tau, reward scale, noise
+        scales), or the run's own without a learner sweep."""
+        if sweep is None or self.config.sweep_group != "learner":
+            return self.learner, self.ddpg
+        lc = dataclasses.replace(self.learner, **{self.config.sweep_field: sweep})
+        return lc, DDPG(lc, self.obs_size, self.action_size)
+
     def tank_for(self, sweep: float | None = None):
         """The training env's tank config, with a concrete swept value if given."""
-        if sweep is None:
+        if sweep is None or self.config.sweep_group != "tank":
             return self.neb_env.tank
         return dataclasses.replace(self.neb_env.tank, **{self.config.sweep_field: sweep})
 
@@ -332,8 +361,8 @@ class Trainer:
         )
 
     # ---- one iteration -----------------------------------------------------------------
-    def noise_scale(self, iteration: jax.Array) -> jax.Array:
-        lc = self.learner
+    def noise_scale(self, iteration: jax.Array, lc: LearnerConfig | None = None) -> jax.Array:
+        lc = lc or self.learner
         if lc.noise_decay_steps == 0:
             return jnp.asarray(lc.noise_scale)
         frac = jnp.clip(iteration / lc.noise_decay_steps, 0.0, 1.0)
@@ -341,16 +370,16 @@ class Trainer:
 
     def explore(self, ls: LoopState, obs: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Policy action plus per-env Gaussian or OU noise (Eq. 2.13), clipped to [-1, 1]."""
-        lc = self.learner
+        lc, ddpg = self.learner_for(ls.sweep)
         k_noise, k_uniform = jax.random.split(key)
-        scale = self.noise_scale(ls.iteration)
+        scale = self.noise_scale(ls.iteration, lc)
         white = jax.random.normal(k_noise, ls.noise.shape)
         if lc.noise == "ou":
             th = lc.ou_theta
             noise = (1 - th) * ls.noise + scale * jnp.sqrt(2 * th - th * th) * white
         else:
             noise = scale * white
-        action = jnp.clip(self.ddpg.act(ls.agent.actor, obs) + noise, -1.0, 1.0)
+        action = jnp.clip(ddpg.act(ls.agent.actor, obs) + noise, -1.0, 1.0)
         random = jax.random.uniform(k_uniform, action.shape, minval=-1.0, maxval=1.0)
         action = jnp.where(ls.iteration < lc.warmup_steps, random, action)
         return action, noise
@@ -393,9 +422,11 @@ class Trainer:
             buffer.size >= self.learner.batch_size
         )
 
+        ddpg = self.learner_for(ls.sweep)[1]
+
         def update(agent, key):
             batch = buffer_sample(buffer, key, self.learner.batch_size)
-            return self.ddpg.update(agent, batch)
+            return ddpg.update(agent, batch)
 
         keys = jax.random.split(k_upd, self.learner.updates_per_step)
         new_agent, losses = jax.lax.scan(update, ls.agent, keys)
