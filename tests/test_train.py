@@ -277,3 +277,31 @@ def test_bad_learner_sweeps_are_named_before_compiling():
         Trainer(_tiny(8, sweep="learner.gamma=0.9,1.5"), LearnerConfig(batch_size=8))
     with pytest.raises(SystemExit, match="learner.tau"):
         main(["train", "--sweep", "learner.tau=0.1,0", "--out", "/tmp/nebjax-never-written"])
+
+
+def test_two_runs_of_one_config_are_bitwise_equal():
+    """Same config, same seed: every leaf of the training state (parameters, optimiser
+    moments, buffer, envs) is bit for bit the same after training, run after run."""
+    learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
+    runs = []
+    for _ in range(2):
+        trainer = Trainer(_tiny(32), learner)
+        fn = trainer.chunk_fn()
+        state = trainer.init_runs()
+        for _ in range(4):
+            state, _ = fn(state)
+        runs.append(jax.device_get(state))
+    for a, b in zip(jax.tree.leaves(runs[0]), jax.tree.leaves(runs[1]), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_deterministic_flag_sets_xla_flags(monkeypatch):
+    from train.loop import DETERMINISTIC_FLAG, use_deterministic_ops
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_foo=1")
+    jax.devices()
+    # JAX's backend is already running in this process: the flag is set, and said to be late.
+    assert use_deterministic_ops() is False
+    assert os.environ["XLA_FLAGS"].split() == ["--xla_cpu_foo=1", DETERMINISTIC_FLAG]
+    use_deterministic_ops()  # idempotent
+    assert os.environ["XLA_FLAGS"].split().count(DETERMINISTIC_FLAG) == 1

@@ -375,8 +375,16 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     from tqdm import tqdm
 
     from train import checkpoint, plots
-    from train.loop import Trainer, host_stats, make_mesh, maybe_initialize_distributed
+    from train.loop import (
+        Trainer,
+        host_stats,
+        make_mesh,
+        maybe_initialize_distributed,
+        use_deterministic_ops,
+    )
 
+    if tc.deterministic and not use_deterministic_ops():
+        print("nebjax: warning: JAX had already started; --deterministic may not take effect")
     t_start = _run_start()
     maybe_initialize_distributed()
     try:

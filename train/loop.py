@@ -60,6 +60,10 @@ class TrainConfig:
       teacher: a run directory of the same env whose frozen critic is the tank's potential
         (teacher-critic feeding, Sec. 7.4); empty: the task's potential.
       teacher_run: which run (seed) of a multi-run teacher to take.
+      deterministic: make XLA choose only deterministic GPU kernels
+        (``--xla_gpu_deterministic_ops``), so that a GPU run repeats bit for bit; the CPU
+        is deterministic anyway. Takes effect only before JAX starts its backend (the
+        ``nebjax`` command sets it first; in a notebook set ``XLA_FLAGS`` yourself).
     """
 
     env: str = "reacher2d"
@@ -79,6 +83,7 @@ class TrainConfig:
     sweep: str = ""
     teacher: str = ""
     teacher_run: int = 0
+    deterministic: bool = False
 
     def __post_init__(self):
         if self.env not in envs.names():
@@ -500,6 +505,20 @@ class Trainer:
     def evaluate_fn(self):
         fn = self.evaluate if self.config.runs == 1 else jax.vmap(self.evaluate)
         return jax.jit(fn)
+
+
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+
+
+def use_deterministic_ops() -> bool:
+    """Add XLA's deterministic-ops flag to ``XLA_FLAGS``; True if JAX's backend had not
+    started yet (only then does the flag take effect)."""
+    from jax._src import xla_bridge
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if DETERMINISTIC_FLAG not in flags.split():
+        os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_FLAG}".strip()
+    return not xla_bridge._backends
 
 
 def maybe_initialize_distributed() -> bool:
