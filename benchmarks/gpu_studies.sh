@@ -3,6 +3,8 @@
 #   table5.2   Experiment 2's soft mass limit per K (python -m benchmarks.affordance), OUT/table5.2
 #   lookahead  throughput of the lookahead tank next to the threshold tank at 4096 and 65536
 #              envs (python -m benchmarks.throughput), OUT/lookahead
+#   determinism  the reacher's recipe run twice plain and twice with --deterministic
+#              (python -m benchmarks.determinism), OUT/determinism.json
 # Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
 set -euo pipefail
 out=${1:?usage: bash benchmarks/gpu_studies.sh OUT STUDY...}
@@ -26,6 +28,9 @@ for study in "$@"; do
       python3 -m benchmarks.throughput --num_envs 4096,65536 --steps 50 \
         --variants neb_augmented,neb_lookahead --out "$out/lookahead/throughput.json" \
         ${LOOKAHEAD_FLAGS:-} 2>&1 | tail -40
+      ;;
+    determinism)
+      python3 -m benchmarks.determinism --out "$out/determinism.json" ${DETERMINISM_FLAGS:-}
       ;;
     *) echo "unknown study $study" >&2; exit 2 ;;
   esac
