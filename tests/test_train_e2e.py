@@ -17,6 +17,7 @@ import pytest
 from train import checkpoint
 from train.cli import main
 from train.loop import Trainer
+from train.tensorboard import read_scalars
 
 
 def test_cli_smoke_writes_every_output(tmp_path):
@@ -58,6 +59,9 @@ def test_cli_smoke_writes_every_output(tmp_path):
     assert [r["step"] for r in rows] == [48, 96] and "eval/success_rate" in rows[-1]
     assert json.load(open(out / "config.json"))["tank"] == {"feeding_coefficient": 8.0}
     assert checkpoint.latest_step(str(out)) == 96
+    scalars = read_scalars(str(out / "tb" / "seed0"))  # TensorBoard, beside metrics.jsonl
+    assert [step for step, _ in scalars["return"]] == [48, 96]
+    assert scalars["eval/success_rate"][0][1] == pytest.approx(rows[-1]["eval/success_rate"])
     # Evaluated among obstacles it was not trained with (only the policy is restored).
     assert main(["eval", str(out), "--episodes", "4", "--obstacles", "1"]) == 0
     assert (out / "eval_obstacles.json").exists() and (out / "eval_obstacles_rollout.png").exists()

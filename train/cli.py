@@ -382,6 +382,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         maybe_initialize_distributed,
         use_deterministic_ops,
     )
+    from train.tensorboard import TensorBoardLog, run_names
 
     if tc.deterministic and not use_deterministic_ops():
         print("nebjax: warning: JAX had already started; --deterministic may not take effect")
@@ -410,6 +411,10 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         mininterval=1.0,
     )
     tracker = SolveTracker(tc.runs, tc.solve_rate, tc.solved_seeds)
+    sweep_name = None if not tc.sweep else (tc.sweep.split("=", 1)[0].strip().removeprefix("tank."))
+    tb = TensorBoardLog(
+        run_dir, run_names(tc.seeds, tc.runs, sweep_name, trainer.run_sweep_values())
+    )
     print(f"run dir: {run_dir}")
     for i in range(start_chunk, tc.num_chunks):
         t0 = time.time()
@@ -447,6 +452,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
                 "solved" if solved else "max_seconds" if out_of_time else ("total_steps")
             )
         _write_metrics(run_dir, [row])
+        tb.write(row)
         if tc.checkpoint_every and steps % tc.checkpoint_every == 0 or last:
             checkpoint.save(run_dir, steps, state)
         ret = row["return"] if tc.runs == 1 else float(np.mean(row["return"]))
@@ -468,6 +474,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             print(f"stopping: {who} reached {tc.solve_rate:.0%} eval success (step {steps})")
             break
     bar.close()
+    tb.close()
     emax = max(float(trainer.tank_for(v).e_max) for v in tc.sweep_values or (None,))
     plots.training_plots(run_dir, emax=emax)
     times = [f"{x:.1f}s" if x is not None else "not solved" for x in tracker.times()]
