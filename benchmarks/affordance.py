@@ -41,6 +41,7 @@ import argparse
 import json
 import os
 import shutil
+import subprocess
 import sys
 import time
 
@@ -280,12 +281,11 @@ def main(argv=None) -> int:
     run_dir = args.run
     train_seconds = None
     if run_dir is None:
-        from train.cli import main as nebjax
-
         run_dir = args.run_dir
         cmd = train_args(run_dir, extra)
         print("nebjax " + " ".join(cmd), flush=True)
-        if nebjax(cmd):
+        # Its own process, as a user runs it (and the command line stays above benchmarks).
+        if subprocess.run([sys.executable, "-m", "train.cli", *cmd]).returncode:
             return 1
         train_seconds = time.time() - t_start
         for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
