@@ -293,3 +293,22 @@ def test_deterministic_flag_sets_xla_flags(monkeypatch):
     assert os.environ["XLA_FLAGS"].split() == ["--xla_cpu_foo=1", DETERMINISTIC_FLAG]
     use_deterministic_ops()  # idempotent
     assert os.environ["XLA_FLAGS"].split().count(DETERMINISTIC_FLAG) == 1
+
+
+def test_layer_norm_and_a_small_initial_actor_are_options_off_by_default():
+    obs = jax.random.normal(jax.random.PRNGKey(1), (64, 6))
+    key = jax.random.PRNGKey(0)
+    plain = DDPG(LearnerConfig(**SMALL), 6, 2)
+    agent = plain.init(key)
+    assert (
+        "LayerNorm_0" not in agent.actor["params"] and "LayerNorm_0" not in agent.critic["params"]
+    )
+    normed = DDPG(LearnerConfig(layer_norm=True, **SMALL), 6, 2).init(key)
+    assert "LayerNorm_0" in normed.actor["params"] and "LayerNorm_0" in normed.critic["params"]
+    small = DDPG(LearnerConfig(actor_final_scale=0.01, **SMALL), 6, 2)
+    a_plain = np.abs(np.asarray(plain.act(agent.actor, obs)))
+    a_small = np.abs(np.asarray(small.act(small.init(key).actor, obs)))
+    # The output layer's initial weights shrink by 100, and with them the first actions.
+    assert a_small.max() < 0.05 * a_plain.max()
+    with pytest.raises(ValueError, match="actor_final_scale"):
+        LearnerConfig(actor_final_scale=0.0)

@@ -49,6 +49,9 @@ class LearnerConfig:
       ou_theta: OU mean-reversion rate per step.
       reward_scale: rewards are multiplied by this before the critic sees them.
       actor_hidden, critic_hidden: layer widths.
+      layer_norm: LayerNorm before each hidden ReLU of both networks (off: the thesis's).
+      actor_final_scale: multiplies the actor output layer's initial weights; 1 is the
+        default initialisation, a small value (0.01) starts the policy near zero action.
     """
 
     actor_lr: float = 1e-3
@@ -67,6 +70,8 @@ class LearnerConfig:
     reward_scale: float = 1.0
     actor_hidden: tuple[int, ...] = (512, 256, 128)
     critic_hidden: tuple[int, ...] = (400, 300)
+    layer_norm: bool = False
+    actor_final_scale: float = 1.0
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -90,6 +95,7 @@ class LearnerConfig:
             "reward_scale": self.reward_scale > 0,
             "actor_hidden": len(self.actor_hidden) > 0 and min(self.actor_hidden) > 0,
             "critic_hidden": len(self.critic_hidden) > 0 and min(self.critic_hidden) > 0,
+            "actor_final_scale": self.actor_final_scale > 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -115,8 +121,10 @@ class DDPG:
         self.config = config
         self.obs_size = obs_size
         self.action_size = action_size
-        self.actor = Actor(action_size, config.actor_hidden)
-        self.critic = Critic(config.critic_hidden)
+        self.actor = Actor(
+            action_size, config.actor_hidden, config.layer_norm, config.actor_final_scale
+        )
+        self.critic = Critic(config.critic_hidden, config.layer_norm)
         self.actor_tx = optax.adam(config.actor_lr)
         self.critic_tx = optax.adam(config.critic_lr)
 

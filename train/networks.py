@@ -9,28 +9,47 @@ import jax
 import jax.numpy as jnp
 
 
+def _hidden(x: jax.Array, widths: Sequence[int], layer_norm: bool) -> jax.Array:
+    """Dense -> (LayerNorm) -> ReLU per width."""
+    for width in widths:
+        x = nn.Dense(width)(x)
+        x = nn.LayerNorm()(x) if layer_norm else x
+        x = nn.relu(x)
+    return x
+
+
 class Actor(nn.Module):
-    """Deterministic policy ``pi(S) in [-1, 1]^A``: ReLU hidden layers, tanh output."""
+    """Deterministic policy ``pi(S) in [-1, 1]^A``: ReLU hidden layers, tanh output.
+
+    ``layer_norm`` normalises each hidden layer before its ReLU; ``final_scale`` multiplies
+    the output layer's initial weights (a small value starts the policy near zero action).
+    Defaults are the thesis's network.
+    """
 
     action_size: int
     hidden: Sequence[int] = (512, 256, 128)
+    layer_norm: bool = False
+    final_scale: float = 1.0
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        x = obs
-        for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
-        return jnp.tanh(nn.Dense(self.action_size)(x))
+        x = _hidden(obs, self.hidden, self.layer_norm)
+        init = nn.linear.default_kernel_init  # LeCun normal
+        if self.final_scale != 1.0:  # the same law, its standard deviation times final_scale
+            init = nn.initializers.variance_scaling(
+                self.final_scale**2, "fan_in", "truncated_normal"
+            )
+        return jnp.tanh(nn.Dense(self.action_size, kernel_init=init)(x))
 
 
 class Critic(nn.Module):
-    """Action value ``q(S, A)``: ReLU hidden layers on the concatenated pair, linear output."""
+    """Action value ``q(S, A)``: ReLU hidden layers on the concatenated pair, linear output;
+    ``layer_norm`` normalises each hidden layer before its ReLU."""
 
     hidden: Sequence[int] = (400, 300)
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
-        x = jnp.concatenate([obs, action], axis=-1)
-        for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
+        x = _hidden(jnp.concatenate([obs, action], axis=-1), self.hidden, self.layer_norm)
         return nn.Dense(1)(x)[..., 0]
