@@ -312,3 +312,31 @@ def test_layer_norm_and_a_small_initial_actor_are_options_off_by_default():
     assert a_small.max() < 0.05 * a_plain.max()
     with pytest.raises(ValueError, match="actor_final_scale"):
         LearnerConfig(actor_final_scale=0.0)
+
+
+def test_twin_critics_regress_on_the_minimum_of_their_targets():
+    cfg = LearnerConfig(twin_critic=True, gamma=0.9, **SMALL)
+    ddpg = DDPG(cfg, 6, 2)
+    agent = ddpg.init(jax.random.PRNGKey(0))
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    batch = Transition(
+        obs=jax.random.normal(k[0], (16, 6)),
+        action=jax.random.uniform(k[1], (16, 2), minval=-1, maxval=1),
+        reward=jax.random.normal(k[2], (16,)),
+        next_obs=jax.random.normal(k[3], (16, 6)),
+        terminated=jnp.zeros(16).at[:4].set(1.0),
+    )
+    q = ddpg.critic.apply(agent.critic, batch.obs, batch.action)
+    assert q.shape == (2, 16) and not np.allclose(q[0], q[1])  # two independent critics
+    nq = ddpg.critic.apply(
+        agent.target_critic,
+        batch.next_obs,
+        ddpg.actor.apply(agent.target_actor, batch.next_obs),
+    )
+    target = batch.reward + 0.9 * (1 - batch.terminated) * jnp.minimum(nq[0], nq[1])
+    want = jnp.mean((target - q[0]) ** 2) + jnp.mean((target - q[1]) ** 2)
+    got = ddpg.critic_loss(agent.critic, agent, batch)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    np.testing.assert_allclose(ddpg.q(agent.critic, batch.obs, batch.action), q.min(0))
+    agent2, losses = jax.jit(ddpg.update)(agent, batch)
+    assert np.isfinite(losses["loss/critic"]) and np.isfinite(losses["loss/actor"])

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from train.networks import Actor, Critic
+from train.networks import Actor, Critic, TwinCritic
 from train.replay import Transition
 
 NoiseKind = Literal["gaussian", "ou"]
@@ -52,6 +52,8 @@ class LearnerConfig:
       layer_norm: LayerNorm before each hidden ReLU of both networks (off: the thesis's).
       actor_final_scale: multiplies the actor output layer's initial weights; 1 is the
         default initialisation, a small value (0.01) starts the policy near zero action.
+      twin_critic: clipped double Q (TD3): two critics, each regressed on the target
+        ``r + gamma min(q1', q2')``; the actor ascends their mean (off: Algorithm 1).
     """
 
     actor_lr: float = 1e-3
@@ -72,6 +74,7 @@ class LearnerConfig:
     critic_hidden: tuple[int, ...] = (400, 300)
     layer_norm: bool = False
     actor_final_scale: float = 1.0
+    twin_critic: bool = False
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -124,7 +127,8 @@ class DDPG:
         self.actor = Actor(
             action_size, config.actor_hidden, config.layer_norm, config.actor_final_scale
         )
-        self.critic = Critic(config.critic_hidden, config.layer_norm)
+        critic = TwinCritic if config.twin_critic else Critic
+        self.critic = critic(config.critic_hidden, config.layer_norm)
         self.actor_tx = optax.adam(config.actor_lr)
         self.critic_tx = optax.adam(config.critic_lr)
 
@@ -158,20 +162,27 @@ class DDPG:
     def act(self, actor_params: dict, obs: jax.Array) -> jax.Array:
         return self.actor.apply(actor_params, obs)
 
+    def q(self, critic_params: dict, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """The critic's value of ``(obs, action)``; with twin critics, their minimum."""
+        q = self.critic.apply(critic_params, obs, action)
+        return jnp.min(q, axis=0) if self.config.twin_critic else q
+
     def critic_loss(self, critic_params: dict, agent: AgentState, batch: Transition) -> jax.Array:
-        """``L = mean (y - q(S, A))^2``, ``y = r + gamma (1 - terminated) q'(S', pi'(S'))``."""
+        """``L = mean (y - q(S, A))^2``, ``y = r + gamma (1 - terminated) q'(S', pi'(S'))``
+        (twin critics: ``q'`` the minimum of the two targets, ``L`` summed over both)."""
         c = self.config
         next_action = self.actor.apply(agent.target_actor, batch.next_obs)
-        next_q = self.critic.apply(agent.target_critic, batch.next_obs, next_action)
+        next_q = self.q(agent.target_critic, batch.next_obs, next_action)
         target = c.reward_scale * batch.reward + c.gamma * (1.0 - batch.terminated) * next_q
         q = self.critic.apply(critic_params, batch.obs, batch.action)
-        return jnp.mean(jnp.square(jax.lax.stop_gradient(target) - q))
+        error = jnp.square(jax.lax.stop_gradient(target) - q)
+        return jnp.sum(jnp.mean(error, axis=-1)) if c.twin_critic else jnp.mean(error)
 
     def actor_loss(self, actor_params: dict, critic_params: dict, batch: Transition) -> jax.Array:
-        """``-mean q(S, pi(S))``: ascending the deterministic policy gradient."""
-        return -jnp.mean(
-            self.critic.apply(critic_params, batch.obs, self.actor.apply(actor_params, batch.obs))
-        )
+        """``-mean q(S, pi(S))``: ascending the deterministic policy gradient (twin
+        critics: their mean)."""
+        action = self.actor.apply(actor_params, batch.obs)
+        return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
 
     def update_critic(self, agent: AgentState, batch: Transition) -> tuple[AgentState, jax.Array]:
         loss, grads = jax.value_and_grad(self.critic_loss)(agent.critic, agent, batch)

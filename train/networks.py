@@ -53,3 +53,22 @@ class Critic(nn.Module):
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         x = _hidden(jnp.concatenate([obs, action], axis=-1), self.hidden, self.layer_norm)
         return nn.Dense(1)(x)[..., 0]
+
+
+class TwinCritic(nn.Module):
+    """Two independent :class:`Critic` s on the same input, ``(2, ...)`` values (clipped
+    double Q: the target takes their minimum)."""
+
+    hidden: Sequence[int] = (400, 300)
+    layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        twins = nn.vmap(
+            Critic,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            axis_size=2,
+        )
+        return twins(self.hidden, self.layer_norm)(obs, action)

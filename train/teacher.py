@@ -70,7 +70,7 @@ def teacher_value(run_dir: str, env: str, run: int = 0) -> Callable:
 
     def value(state) -> jax.Array:
         obs = neb.observe(state.obs, tank)
-        return ddpg.critic.apply(loaded["critic"], obs, ddpg.act(loaded["actor"], obs))
+        return ddpg.q(loaded["critic"], obs, ddpg.act(loaded["actor"], obs))
 
     return value
 
