@@ -38,7 +38,6 @@ times) and ``push_share.png`` under ``--out``; with training, also the run's
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
@@ -243,18 +242,12 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
 def load(run_dir: str, episode_length: int | None = None):
     """``(trainer, actors, sweep, step)`` of a finished run (every vmapped run's actor)."""
     from train import checkpoint
-    from train.ddpg import LearnerConfig
-    from train.loop import TrainConfig, Trainer
+    from train.loop import Trainer
 
-    saved = json.load(open(os.path.join(run_dir, "config.json")))
-    learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
-    train = dict(saved["train"])
-    if episode_length:
-        train["episode_length"] = episode_length
-    tc = TrainConfig(**train)
-    trainer = Trainer(
-        tc, LearnerConfig(**learner), tank=saved["tank"] or None, env_overrides=saved["env"]
+    trainer = Trainer.from_run(
+        run_dir, **({"episode_length": episode_length} if episode_length else {})
     )
+    tc = trainer.config
     if tc.runs < 2:
         raise SystemExit(f"{run_dir}: the study needs a run with several runs (--seeds/--sweep)")
     step, params = checkpoint.restore_params(run_dir, trainer.params_like())

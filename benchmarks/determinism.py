@@ -34,17 +34,9 @@ def _params(run_dir: str) -> list[np.ndarray]:
     import jax
 
     from train import checkpoint
-    from train.ddpg import LearnerConfig
-    from train.loop import TrainConfig, Trainer
+    from train.loop import Trainer
 
-    saved = json.load(open(os.path.join(run_dir, "config.json")))
-    learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
-    trainer = Trainer(
-        TrainConfig(**saved["train"]),
-        LearnerConfig(**learner),
-        tank=saved["tank"] or None,
-        env_overrides=saved["env"],
-    )
+    trainer = Trainer.from_run(run_dir)
     _, params = checkpoint.restore_params(run_dir, trainer.params_like())
     return [np.asarray(x) for x in jax.tree.leaves(params)]
 

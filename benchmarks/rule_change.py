@@ -26,8 +26,7 @@ import numpy as np
 from benchmarks.common import device_info, write_json
 from envs.rules import ReachAndHold
 from train import checkpoint
-from train.ddpg import LearnerConfig
-from train.loop import TrainConfig, Trainer
+from train.loop import Trainer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,12 +48,8 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=123)
     args = p.parse_args(argv)
-    saved = json.load(open(f"{args.run_dir}/config.json"))
-    learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
-    tc = TrainConfig(**{**saved["train"], "eval_envs": args.episodes})
-    trainer = Trainer(
-        tc, LearnerConfig(**learner), tank=saved["tank"] or None, env_overrides=saved["env"]
-    )
+    trainer = Trainer.from_run(args.run_dir, eval_envs=args.episodes)
+    tc = trainer.config
     step, params = checkpoint.restore_params(args.run_dir, trainer.params_like())
     key = jax.random.PRNGKey(args.seed)
     keys = key if tc.runs == 1 else jax.random.split(key, tc.runs)

@@ -59,6 +59,9 @@ def test_cli_smoke_writes_every_output(tmp_path):
     assert [r["step"] for r in rows] == [48, 96] and "eval/success_rate" in rows[-1]
     assert json.load(open(out / "config.json"))["tank"] == {"feeding_coefficient": 8.0}
     assert checkpoint.latest_step(str(out)) == 96
+    again = Trainer.from_run(str(out), eval_envs=2)  # the studies' way back to a run
+    assert again.config.eval_envs == 2 and again.learner.actor_hidden == (32, 32)
+    assert again.neb_env.tank.feeding_coefficient == 8.0
     scalars = read_scalars(str(out / "tb" / "seed0"))  # TensorBoard, beside metrics.jsonl
     assert [step for step, _ in scalars["return"]] == [48, 96]
     assert scalars["eval/success_rate"][0][1] == pytest.approx(rows[-1]["eval/success_rate"])

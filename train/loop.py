@@ -261,6 +261,22 @@ class Trainer:
                 f"({config.num_envs})"
             )
 
+    @classmethod
+    def from_run(cls, run_dir: str, **train) -> Trainer:
+        """The trainer of a run directory's saved ``config.json``, with ``train`` replacing
+        some of its :class:`TrainConfig` values (e.g. ``eval_envs``)."""
+        import json
+
+        with open(os.path.join(run_dir, "config.json")) as f:
+            saved = json.load(f)
+        learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
+        return cls(
+            TrainConfig(**{**saved["train"], **train}),
+            LearnerConfig(**learner),
+            tank=saved["tank"] or None,
+            env_overrides=saved["env"],
+        )
+
     # ---- state -------------------------------------------------------------------------
     def envs_for(self, sweep: jax.Array | None):
         """(training env, evaluation env) with this run's value of the swept tank field."""
