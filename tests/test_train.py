@@ -14,7 +14,13 @@ from train import checkpoint
 from train.cli import main
 from train.ddpg import DDPG, LearnerConfig
 from train.loop import TrainConfig, Trainer
-from train.replay import Transition, buffer_init, buffer_insert, buffer_sample
+from train.replay import (
+    Transition,
+    buffer_init,
+    buffer_insert,
+    buffer_sample,
+    buffer_sample_nstep,
+)
 
 SMALL = dict(actor_hidden=(32, 32), critic_hidden=(32, 32))
 
@@ -37,6 +43,87 @@ def test_buffer_samples_only_filled_part():
     buf = buffer_insert(buffer_init(jnp.zeros(()), 100), jnp.arange(1.0, 4.0))
     s = buffer_sample(buf, jax.random.PRNGKey(0), 500)
     assert set(np.asarray(s).tolist()) == {1.0, 2.0, 3.0}
+
+
+def _nstep_buffer(envs, capacity, blocks, seed=0):
+    """A buffer filled the way the loop fills it (one block of ``envs`` rows per iteration),
+    every row's obs its global number ``t * envs + e``, and the same rows as numpy arrays."""
+    rng = np.random.default_rng(seed)
+    done = (rng.random((blocks, envs)) < 0.3).astype(np.float32)
+    rows = dict(
+        obs=np.arange(blocks * envs, dtype=np.float32).reshape(blocks, envs, 1),
+        action=np.zeros((blocks, envs, 1), np.float32),
+        reward=rng.normal(size=(blocks, envs)).astype(np.float32),
+        next_obs=1000 + np.arange(blocks * envs, dtype=np.float32).reshape(blocks, envs, 1),
+        terminated=done * (rng.random((blocks, envs)) < 0.5),
+        done=done,
+    )
+    example = Transition(*(jnp.zeros(v.shape[2:]) for v in rows.values()))
+    buf = buffer_init(example, capacity)
+    for t in range(blocks):
+        buf = buffer_insert(buf, Transition(*(jnp.asarray(v[t]) for v in rows.values())))
+    return buf, rows
+
+
+def _nstep_reference(rows, t, e, n, gamma):
+    """Walk env ``e`` forward from block ``t``: n-step return, last next_obs, terminated, m."""
+    blocks = rows["reward"].shape[0]
+    ret, m = 0.0, 0
+    for k in range(n):
+        if t + k >= blocks or (k and rows["done"][t + k - 1, e]):
+            break
+        ret += gamma**k * rows["reward"][t + k, e]
+        m = k + 1
+    last = t + m - 1
+    return ret, rows["next_obs"][last, e, 0], rows["terminated"][last, e], gamma**m
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_nstep_returns_follow_each_env_and_stop_at_episode_ends_and_the_newest_row(n):
+    envs, capacity, blocks, gamma = 3, 12, 7, 0.9  # wraps: blocks 3..6 are kept
+    buf, rows = _nstep_buffer(envs, capacity, blocks)
+    sample = jax.jit(buffer_sample_nstep, static_argnums=(2, 3, 5))
+    batch, discount = sample(buf, jax.random.PRNGKey(0), 256, n, gamma, envs)
+    seen = set()
+    for i in range(256):
+        row = int(batch.obs[i, 0])
+        t, e = divmod(row, envs)
+        assert t >= blocks - capacity // envs  # only kept rows are drawn
+        ret, next_obs, terminated, disc = _nstep_reference(rows, t, e, n, gamma)
+        np.testing.assert_allclose(batch.reward[i], ret, rtol=1e-5, atol=1e-6)
+        assert float(batch.next_obs[i, 0]) == next_obs
+        assert float(batch.terminated[i]) == terminated
+        np.testing.assert_allclose(discount[i], disc, rtol=1e-6)
+        seen.add(row)
+    assert len(seen) == capacity  # every kept row was drawn, the newest ones included
+    if n == 1:  # the one-step sampler draws the same rows
+        plain = buffer_sample(buf, jax.random.PRNGKey(0), 256)
+        np.testing.assert_array_equal(plain.obs, batch.obs)
+        np.testing.assert_array_equal(plain.reward, batch.reward)
+
+
+def test_nstep_needs_a_capacity_that_is_a_multiple_of_the_envs():
+    with pytest.raises(ValueError, match="multiple"):
+        buffer_sample_nstep(_nstep_buffer(3, 12, 2)[0], jax.random.PRNGKey(0), 4, 3, 0.9, 5)
+    config = TrainConfig(num_envs=4, total_steps=8, log_every=8, eval_every=0, checkpoint_every=0)
+    with pytest.raises(ValueError, match="n_step 3 needs --learner.buffer_capacity"):
+        Trainer(config, LearnerConfig(n_step=3, buffer_capacity=10, **SMALL))
+
+
+def test_noise_spread_gives_each_env_its_own_scale():
+    config = TrainConfig(num_envs=64, total_steps=64, log_every=64, eval_every=0)
+    learner = LearnerConfig(noise_scale=0.1, noise_spread=0.9, batch_size=4, **SMALL)
+    trainer = Trainer(config, learner)
+    ls = trainer.init(jax.random.PRNGKey(0))
+    obs = jnp.zeros_like(ls.env_state.obs)
+    keys = jax.random.split(jax.random.PRNGKey(1), 400)
+    explore = jax.jit(jax.vmap(lambda k: trainer.explore(ls, obs, k)[1]))
+    std = np.std(np.asarray(explore(keys)), axis=(0, 2))  # per env
+    expected = 0.1 * (1 + 0.9 * np.linspace(-1, 1, 64))
+    np.testing.assert_allclose(std, expected, rtol=0.15, atol=0.002)
+    assert std[-1] > 10 * std[0]
+    with pytest.raises(ValueError, match="noise_spread"):
+        LearnerConfig(noise_spread=1.5)
 
 
 def _fit(batch_fn, gamma, steps=600):

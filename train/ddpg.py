@@ -26,6 +26,7 @@ TRACEABLE = (
     "reward_scale",
     "noise_scale",
     "noise_final_scale",
+    "noise_spread",
 )
 
 
@@ -54,6 +55,11 @@ class LearnerConfig:
         default initialisation, a small value (0.01) starts the policy near zero action.
       twin_critic: clipped double Q (TD3): two critics, each regressed on the target
         ``r + gamma min(q1', q2')``; the actor ascends their mean (off: Algorithm 1).
+      n_step: critic targets from n-step returns of the replayed env's next steps
+        (:func:`train.replay.buffer_sample_nstep`); 1 is Algorithm 1's one-step target.
+      noise_spread: env ``e`` of ``N`` explores with the noise scale times
+        ``1 + noise_spread (2 e / (N - 1) - 1)``, evenly spread around the scale (mean
+        unchanged); 0 gives every env the same scale (the thesis's).
     """
 
     actor_lr: float = 1e-3
@@ -75,6 +81,8 @@ class LearnerConfig:
     layer_norm: bool = False
     actor_final_scale: float = 1.0
     twin_critic: bool = False
+    n_step: int = 1
+    noise_spread: float = 0.0
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -99,6 +107,8 @@ class LearnerConfig:
             "actor_hidden": len(self.actor_hidden) > 0 and min(self.actor_hidden) > 0,
             "critic_hidden": len(self.critic_hidden) > 0 and min(self.critic_hidden) > 0,
             "actor_final_scale": self.actor_final_scale > 0,
+            "n_step": self.n_step >= 1,
+            "noise_spread": 0 <= self.noise_spread <= 1,
         }
         for name, ok in checks.items():
             if not ok:
@@ -167,13 +177,21 @@ class DDPG:
         q = self.critic.apply(critic_params, obs, action)
         return jnp.min(q, axis=0) if self.config.twin_critic else q
 
-    def critic_loss(self, critic_params: dict, agent: AgentState, batch: Transition) -> jax.Array:
+    def critic_loss(
+        self,
+        critic_params: dict,
+        agent: AgentState,
+        batch: Transition,
+        discount: jax.Array | None = None,
+    ) -> jax.Array:
         """``L = mean (y - q(S, A))^2``, ``y = r + gamma (1 - terminated) q'(S', pi'(S'))``
-        (twin critics: ``q'`` the minimum of the two targets, ``L`` summed over both)."""
+        (twin critics: ``q'`` the minimum of the two targets, ``L`` summed over both).
+        ``discount`` replaces ``gamma`` per sample (n-step returns: ``gamma^m``)."""
         c = self.config
+        discount = c.gamma if discount is None else discount
         next_action = self.actor.apply(agent.target_actor, batch.next_obs)
         next_q = self.q(agent.target_critic, batch.next_obs, next_action)
-        target = c.reward_scale * batch.reward + c.gamma * (1.0 - batch.terminated) * next_q
+        target = c.reward_scale * batch.reward + discount * (1.0 - batch.terminated) * next_q
         q = self.critic.apply(critic_params, batch.obs, batch.action)
         error = jnp.square(jax.lax.stop_gradient(target) - q)
         return jnp.sum(jnp.mean(error, axis=-1)) if c.twin_critic else jnp.mean(error)
@@ -184,8 +202,10 @@ class DDPG:
         action = self.actor.apply(actor_params, batch.obs)
         return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
 
-    def update_critic(self, agent: AgentState, batch: Transition) -> tuple[AgentState, jax.Array]:
-        loss, grads = jax.value_and_grad(self.critic_loss)(agent.critic, agent, batch)
+    def update_critic(
+        self, agent: AgentState, batch: Transition, discount: jax.Array | None = None
+    ) -> tuple[AgentState, jax.Array]:
+        loss, grads = jax.value_and_grad(self.critic_loss)(agent.critic, agent, batch, discount)
         updates, opt = self.critic_tx.update(grads, agent.critic_opt, agent.critic)
         return agent.replace(
             critic=optax.apply_updates(agent.critic, updates), critic_opt=opt
@@ -205,9 +225,12 @@ class DDPG:
             target_critic=jax.tree.map(mix, agent.target_critic, agent.critic),
         )
 
-    def update(self, agent: AgentState, batch: Transition) -> tuple[AgentState, dict]:
-        """One gradient step of Algorithm 1: critic, then actor, then targets."""
-        agent, critic_loss = self.update_critic(agent, batch)
+    def update(
+        self, agent: AgentState, batch: Transition, discount: jax.Array | None = None
+    ) -> tuple[AgentState, dict]:
+        """One gradient step of Algorithm 1: critic, then actor, then targets (``discount``:
+        see :meth:`critic_loss`)."""
+        agent, critic_loss = self.update_critic(agent, batch, discount)
         agent, actor_loss = self.update_actor(agent, batch)
         agent = self.soft_update(agent)
         return agent, {"loss/critic": critic_loss, "loss/actor": actor_loss}

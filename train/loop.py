@@ -30,7 +30,14 @@ from envs.registry import TANK_ALIASES, tank_fields
 from nebjax.tank import STATIC_FIELDS
 from nebjax.wrapper import AutoResetWrapper, with_tank
 from train.ddpg import DDPG, TRACEABLE, AgentState, LearnerConfig
-from train.replay import ReplayBuffer, Transition, buffer_init, buffer_insert, buffer_sample
+from train.replay import (
+    ReplayBuffer,
+    Transition,
+    buffer_init,
+    buffer_insert,
+    buffer_sample,
+    buffer_sample_nstep,
+)
 from train.teacher import check_teacher, teacher_potential
 
 
@@ -255,6 +262,11 @@ class Trainer:
             ):
                 if value % n:
                     raise ValueError(f"--{name} ({value}) must be a multiple of the {n} devices")
+        if learner.n_step > 1 and learner.buffer_capacity % config.num_envs:
+            raise ValueError(
+                f"--learner.n_step {learner.n_step} needs --learner.buffer_capacity "
+                f"({learner.buffer_capacity}) to be a multiple of --num_envs ({config.num_envs})"
+            )
         if learner.buffer_capacity < config.num_envs:
             raise ValueError(
                 f"--learner.buffer_capacity ({learner.buffer_capacity}) must be >= --num_envs "
@@ -320,6 +332,7 @@ class Trainer:
             reward=jnp.zeros(()),
             next_obs=jnp.zeros((self.obs_size,)),
             terminated=jnp.zeros(()),
+            done=jnp.zeros(()),
         )
         return LoopState(
             agent=agent,
@@ -390,10 +403,15 @@ class Trainer:
         return lc.noise_scale + frac * (lc.noise_final_scale - lc.noise_scale)
 
     def explore(self, ls: LoopState, obs: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Policy action plus per-env Gaussian or OU noise (Eq. 2.13), clipped to [-1, 1]."""
+        """Policy action plus per-env Gaussian or OU noise (Eq. 2.13), clipped to [-1, 1];
+        with ``noise_spread`` each env has its own scale."""
         lc, ddpg = self.learner_for(ls.sweep)
         k_noise, k_uniform = jax.random.split(key)
         scale = self.noise_scale(ls.iteration, lc)
+        n = ls.noise.shape[0]
+        if self.learner.noise_spread != 0 or self.config.sweep_field == "noise_spread":
+            position = jnp.linspace(-1.0, 1.0, n) if n > 1 else jnp.zeros((1,))
+            scale = scale * (1.0 + lc.noise_spread * position)[:, None]
         white = jax.random.normal(k_noise, ls.noise.shape)
         if lc.noise == "ou":
             th = lc.ou_theta
@@ -421,6 +439,7 @@ class Trainer:
             reward=nstate.reward,
             next_obs=nstate.info["terminal_obs"],
             terminated=terminated,
+            done=done,
         )
         buffer = buffer_insert(ls.buffer, transition)
 
@@ -443,11 +462,15 @@ class Trainer:
             buffer.size >= self.learner.batch_size
         )
 
-        ddpg = self.learner_for(ls.sweep)[1]
+        lc, ddpg = self.learner_for(ls.sweep)
 
         def update(agent, key):
-            batch = buffer_sample(buffer, key, self.learner.batch_size)
-            return ddpg.update(agent, batch)
+            if lc.n_step == 1:
+                return ddpg.update(agent, buffer_sample(buffer, key, lc.batch_size))
+            batch, discount = buffer_sample_nstep(
+                buffer, key, lc.batch_size, lc.n_step, lc.gamma, self.config.num_envs
+            )
+            return ddpg.update(agent, batch, discount)
 
         keys = jax.random.split(k_upd, self.learner.updates_per_step)
         new_agent, losses = jax.lax.scan(update, ls.agent, keys)
