@@ -1,5 +1,5 @@
 """MJX tasks of the NEB experiments behind a registry."""
 
-from envs.registry import EnvSpec, make, names, register, spec, success_rule
+from envs.registry import EnvSpec, make, names, register, reports_success, spec, success_rule
 
-__all__ = ["EnvSpec", "make", "names", "register", "spec", "success_rule"]
+__all__ = ["EnvSpec", "make", "names", "register", "reports_success", "spec", "success_rule"]

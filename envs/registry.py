@@ -41,6 +41,9 @@ class EnvSpec:
     # (task config, episode length) -> the rule that decides a solved episode; None: no rule,
     # so evaluation reports no success rate and --stop_when_solved is refused.
     success_rule: Callable[[Any, int], SuccessRule] | None = None
+    # How inference evaluation treats an empty tank (NEBWrapper's on_depletion): "continue"
+    # decouples the controller for the rest of the episode; "ignore" keeps it coupled.
+    eval_on_depletion: str = "continue"
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
@@ -67,6 +70,14 @@ def success_rule(name: str, task_config: Any, episode_length: int) -> SuccessRul
     """The task's success rule for these settings, or None when it has none."""
     s = spec(name)
     return None if s.success_rule is None else s.success_rule(task_config, episode_length)
+
+
+def reports_success(name: str) -> bool:
+    """Whether the task's evaluation reports a success rate (``--stop_when_solved`` needs one)."""
+    s = spec(name)
+    if s.success_rule is None:
+        return False
+    return getattr(s.success_rule(s.task_config(), s.episode_length), "reports_success", True)
 
 
 def tank_fields() -> list[str]:
@@ -175,6 +186,51 @@ def _register_builtin() -> None:
             success_rule=lambda c, length: ReachTarget(success_distance=c.success_distance),
         )
     )
+
+    from envs.halfcheetah import OBS_SLOTS as CHEETAH_OBS_SLOTS
+    from envs.halfcheetah import HalfCheetah, HalfCheetahConfig
+    from envs.rules import ForwardProgress
+
+    # Eq. 6.3: E_in - E_out - 30 (1 - E/E0) + 0.5 per step; -35 and the end on depletion.
+    # Thesis units: the tank charges tau' = gear ctrl / 100 (torque_scale 0.01), m = 1.
+    cheetah_tank = TankConfig(
+        e0=40.0,
+        e_max=float("inf"),
+        feeding_coefficient=30.0,
+        braking_coefficient=1.0,
+        torque_scale=0.01,
+        depletion_penalty=35.0,
+        energy_reward_weight=1.0,
+        level_reward_weight=30.0,
+        level_reference="e0",
+    )
+    # The same tank in SI: joules and N m (100 x the thesis's energies), m = 0.01 per (N m)^2;
+    # the energy terms weighted 0.01 so that every reward equals the thesis preset's.
+    cheetah_si = dataclasses.replace(
+        cheetah_tank,
+        e0=4000.0,
+        feeding_coefficient=3000.0,
+        braking_coefficient=0.01,
+        torque_scale=1.0,
+        energy_reward_weight=0.01,
+    )
+    for name, tank, units in (
+        ("halfcheetah", cheetah_tank, "thesis units"),
+        ("halfcheetah_si", cheetah_si, "SI units"),
+    ):
+        register(
+            EnvSpec(
+                name=name,
+                description=f"Experiment 3: HalfCheetah, tank early stopping ({units}, Ch. 6)",
+                task=HalfCheetah,
+                task_config=HalfCheetahConfig,
+                tank=tank,
+                episode_length=1000,
+                obs_slots=CHEETAH_OBS_SLOTS,
+                success_rule=lambda c, length: ForwardProgress(),
+                eval_on_depletion="ignore",
+            )
+        )
 
 
 _register_builtin()

@@ -66,3 +66,29 @@ class ReachAndHold:
             "final_distance": distance[-1],
             "hold_distance": held,
         }
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardProgress:
+    """How far and how well a locomotion policy runs; it decides no success.
+
+    Per-episode values: ``forward_distance`` (the torso's ``x`` at the end minus its ``x``
+    after the first step, in m) and ``gym_return`` (the sum of gym's reward
+    ``dx/dt - 0.1 |A|^2`` from the task's ``reward/forward`` and ``reward/ctrl_cost``
+    metrics, whatever reward the policy was trained on). ``reports_success`` is False, so
+    ``--stop_when_solved`` refuses the task.
+    """
+
+    x_metric: str = "x"
+    reports_success = False
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        return (self.x_metric, "reward/forward", "reward/ctrl_cost")
+
+    def __call__(self, trace: dict[str, jax.Array]) -> dict[str, jax.Array]:
+        x = trace[self.x_metric]  # (steps, episodes)
+        return {
+            "forward_distance": x[-1] - x[0],
+            "gym_return": jnp.sum(trace["reward/forward"] - trace["reward/ctrl_cost"], axis=0),
+        }

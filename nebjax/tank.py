@@ -36,6 +36,8 @@ Passivity = Literal["threshold", "lookahead"]
 PASSIVITIES = ("threshold", "lookahead")
 RewardMode = Literal["neb", "hrl"]
 REWARD_MODES = ("neb", "hrl")
+Displacement = Literal["measured", "zero"]
+DISPLACEMENTS = ("measured", "zero")
 
 
 def is_empty(energy: jax.Array) -> jax.Array:
@@ -100,6 +102,14 @@ class TankConfig:
       hrl_m: exponent ``m`` of the drive (Eq. 7.1), ``> 0``.
       hrl_setpoint: the set point ``H*`` of the drive, ``"e_max"`` or ``"e0"`` (static).
         Sec. 7.2 sets ``H* = Emax``, which needs a finite ``e_max``.
+      enabled: ``False`` makes the tank a meter (static): the wrapper still accounts every
+        step's energy (its ``tank/*`` metrics), but applies the action as given, never
+        decouples or ends an episode, and adds nothing to the observation or the reward.
+        Training "without the tank" (Experiment 3's baseline) with the same accounting.
+      displacement: ``"measured"`` charges the actuated joints' displacement
+        ``q_{t+1} - q_t``; ``"zero"`` reproduces the defect of the thesis's Experiment 3 code,
+        which read ``q_{t+1} - q_t = 0``, so only the braking branch ``m tau^2`` ever ran and
+        the tank was a quadratic action cost (static; for comparison only).
     """
 
     e0: float | jax.Array = 7.0
@@ -120,6 +130,8 @@ class TankConfig:
     hrl_n: float | jax.Array = 1.0
     hrl_m: float | jax.Array = 1.0
     hrl_setpoint: LevelReference = struct.field(pytree_node=False, default="e_max")
+    enabled: bool = struct.field(pytree_node=False, default=True)
+    displacement: Displacement = struct.field(pytree_node=False, default="measured")
 
     def __post_init__(self):
         self.validate(check_shapes=False)
@@ -150,6 +162,12 @@ class TankConfig:
         if self.hrl_setpoint not in ("e_max", "e0"):
             raise ValueError(
                 f"TankConfig.hrl_setpoint must be 'e_max' or 'e0', got {self.hrl_setpoint!r}"
+            )
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"TankConfig.enabled must be True or False, got {self.enabled!r}")
+        if self.displacement not in DISPLACEMENTS:
+            raise ValueError(
+                f"TankConfig.displacement must be one of {DISPLACEMENTS}, got {self.displacement!r}"
             )
         if not callable(self.feeding):
             raise ValueError(f"TankConfig.feeding must be callable, got {self.feeding!r}")
@@ -405,7 +423,7 @@ def tank_step(
     dtype = state.energy.dtype
     torque = jnp.asarray(torque, dtype) * jnp.asarray(config.torque_scale, dtype)
     q_prev = jnp.asarray(q_prev, dtype)
-    q_next = jnp.asarray(q_next, dtype)
+    q_next = q_prev if config.displacement == "zero" else jnp.asarray(q_next, dtype)
     if torque.shape != state.energy_out.shape:
         raise ValueError(
             f"tank_step: torque has shape {torque.shape}, the tank has "

@@ -45,7 +45,8 @@ ObsSlot = Literal[
     "prev_energy_fraction",
 ]
 OBS_SLOTS = ObsSlot.__args__
-OnDepletion = Literal["stop", "continue"]
+OnDepletion = Literal["stop", "continue", "ignore"]
+ON_DEPLETION = OnDepletion.__args__
 
 
 def actuated_qpos_addresses(mj_model: mujoco.MjModel) -> np.ndarray:
@@ -125,7 +126,10 @@ class NEBWrapper(Wrapper):
       obs_slots: tank quantities appended to the observation, in order.
       on_depletion: in inference mode, ``"stop"`` ends the episode when the tank empties
         (Algorithm 3); ``"continue"`` keeps simulating with the controller decoupled (the
-        obstacle demonstration of Fig. 4.9). Learning mode always terminates.
+        obstacle demonstration of Fig. 4.9); ``"ignore"`` keeps the controller coupled and
+        the episode going while the tank keeps accounting (its level may go below zero): an
+        evaluation of what a policy does beyond its budget, "without early stopping"
+        (Experiment 3). Learning mode always terminates.
       augment_obs, augment_reward: switch the observation and reward augmentation off (the
         tank still runs and still decouples), for ablations and overhead measurements.
       success_terminates: end the episode with ``tank.success_bonus`` when the task reports
@@ -150,6 +154,12 @@ class NEBWrapper(Wrapper):
     budget ``E_t`` (rather than each one), so the tank empties to exactly 0 and the finite
     components are applied only if they draw nothing. ``metrics["tank/action_scale"]`` is
     ``alpha`` (threshold mode: 1, or 0 while decoupled).
+
+    A disabled tank (``tank.enabled = False``) only meters: the action goes to the env as
+    given, nothing is appended to the observation or added to the reward, and no episode
+    ends for the tank; ``state.info["tank"]`` and the ``tank/*`` metrics still account
+    every step (the level may go below zero, and ``tank/depleted`` then says that an
+    enabled tank would have emptied).
 
     Reward (``tank.reward``): ``"neb"`` is Algorithm 2's task reward plus the weighted
     ``R_energy``, level and ``R_tank`` terms (Eq. 3.11-3.13, 4.6). ``"hrl"`` (Sec. 7.2)
@@ -181,10 +191,12 @@ class NEBWrapper(Wrapper):
         bad = [s for s in obs_slots if s not in OBS_SLOTS]
         if bad:
             raise ValueError(f"NEBWrapper: unknown obs_slots {bad}; known: {list(OBS_SLOTS)}")
-        if on_depletion not in ("stop", "continue"):
+        if on_depletion not in ON_DEPLETION:
             raise ValueError(
-                f"NEBWrapper: on_depletion must be 'stop' or 'continue', got {on_depletion!r}"
+                f"NEBWrapper: on_depletion must be one of {ON_DEPLETION}, got {on_depletion!r}"
             )
+        if on_depletion == "ignore" and tank.mode != "inference":
+            raise ValueError("NEBWrapper: on_depletion='ignore' is for inference mode only")
         mj_model = _mj_model(env)
         self.num_actuators = int(mj_model.nu)
         self.tank = tank.validate(self.num_actuators)
@@ -210,19 +222,30 @@ class NEBWrapper(Wrapper):
         # Also at trace time: with_tank(env, passivity="lookahead") bypasses __init__.
         if self.tank.passivity == "lookahead" and self._lookahead_refusal:
             raise ValueError(self._lookahead_refusal)
+        if self.tank.passivity == "lookahead" and not self.tank.enabled:
+            raise ValueError("NEBWrapper: passivity='lookahead' needs an enabled tank")
+
+    @property
+    def _metering(self) -> bool:
+        """The tank only accounts: disabled, or its depletion ignored (see the class doc)."""
+        return not self.tank.enabled or self.on_depletion == "ignore"
 
     @property
     def observation_size(self) -> int:
         n = self.num_actuators
         extra = sum(n if s.endswith("energy_out") else 1 for s in self.obs_slots)
-        return self.env.observation_size + (extra if self.augment_obs else 0)
+        return self.env.observation_size + (extra if self._augments_obs else 0)
+
+    @property
+    def _augments_obs(self) -> bool:
+        return self.augment_obs and self.tank.enabled
 
     def _q(self, state: State) -> jax.Array:
         return state.pipeline_state.qpos[self.qpos_addresses]
 
     def observe(self, obs: jax.Array, tank: TankState) -> jax.Array:
         """The task observation ``obs`` with this tank's ``obs_slots`` appended."""
-        if not self.augment_obs:
+        if not self._augments_obs:
             return obs
         c = self.tank
         ref = c.e_max if c.level_reference == "e_max" else c.e0
@@ -316,6 +339,9 @@ class NEBWrapper(Wrapper):
             scale, (nstate, potential_next, new_tank) = lookahead_passivity(
                 simulate, command, tank.energy, scale_base=base
             )
+        elif self._metering:
+            (nstate, potential_next, new_tank), _ = simulate(command)
+            scale = jnp.ones(())
         else:
             (nstate, potential_next, new_tank), _ = simulate(passivity_layer(command, tank.energy))
             scale = jnp.where(is_empty(tank.energy), 0.0, 1.0)
@@ -349,7 +375,7 @@ class NEBWrapper(Wrapper):
         task_reward = nstate.reward
         success = jnp.asarray(nstate.info.get("success", False), bool) & ~depleted
         r_success = jnp.where(success & self.success_terminates, c.success_bonus, 0.0)
-        if self.augment_reward:
+        if self.augment_reward and self.tank.enabled:
             # Algorithm 2: on depletion the reward is the task reward minus the penalty.
             shaped = (
                 task_reward + r_hrl
@@ -363,7 +389,7 @@ class NEBWrapper(Wrapper):
 
         terminal = c.mode == "learning" or self.on_depletion == "stop"
         done = nstate.done
-        if terminal:
+        if terminal and not self._metering:
             done = jnp.maximum(done, depleted.astype(done.dtype))
         if self.success_terminates:
             done = jnp.maximum(done, success.astype(done.dtype))
@@ -372,7 +398,8 @@ class NEBWrapper(Wrapper):
         info["tank"] = new_tank
         info["tank_potential"] = potential_next
         metrics = dict(nstate.metrics)
-        metrics.update(self._metrics(new_tank, tank.depleted, scale))
+        decoupled = tank.depleted & (not self._metering)
+        metrics.update(self._metrics(new_tank, decoupled, scale))
         metrics["reward/energy"] = jnp.where(depleted, 0.0, r_energy)
         metrics["reward/level"] = jnp.where(depleted, 0.0, r_level)
         metrics["reward/tank"] = jnp.where(depleted, 0.0, r_tank)

@@ -516,7 +516,7 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     out = {k: float(v) if seeds == 1 else [float(x) for x in v] for k, v in ev.items()}
     if seeds > 1:  # one value per seed, and their mean
         out.update({f"{k}/mean": float(np.mean(v)) for k, v in ev.items()})
-    if trainer.success_rule is None:
+    if not getattr(trainer.success_rule, "reports_success", trainer.success_rule is not None):
         out["note"] = f"{tc.env} has no success rule: no success rate"
     out.update(step=step, episodes=args.episodes, obstacles=args.obstacles, seeds=seeds)
     if tc.sweep:

@@ -103,7 +103,7 @@ class TrainConfig:
             raise ValueError(f"--solve_rate must be in (0, 1], got {self.solve_rate}")
         if self.stop_when_solved and not self.eval_every:
             raise ValueError("--stop_when_solved needs --eval_every > 0 (solved is an eval result)")
-        if self.stop_when_solved and envs.spec(self.env).success_rule is None:
+        if self.stop_when_solved and not envs.reports_success(self.env):
             raise ValueError(
                 f"--stop_when_solved: env {self.env!r} has no success rule, so its evaluation "
                 "reports no success rate to stop on"
@@ -237,8 +237,10 @@ class Trainer:
                 config.teacher, config.env, config.teacher_run
             )
         self.env, self.neb_env, self.episode_length = make_env(config, tank, **overrides)
+        # The task says how evaluation treats an empty tank (decouple and go on, by default).
+        on_depletion = envs.spec(config.env).eval_on_depletion
         self.eval_env = envs.make(
-            config.env, tank=tank, mode="inference", on_depletion="continue", **overrides
+            config.env, tank=tank, mode="inference", on_depletion=on_depletion, **overrides
         )
         for value in config.sweep_values:  # concrete checks; the traced copies skip them
             if config.sweep_group == "learner":
