@@ -46,6 +46,8 @@ import time
 
 import numpy as np
 
+from benchmarks.common import mean_interval
+
 # Table 5.2 of the thesis: K -> soft mass limit in kg.
 THESIS_LIMITS = {1.5: 2.5, 2.0: 2.6, 2.5: 3.0}
 LIGHT = 0.2
@@ -159,20 +161,6 @@ def soft_limit(share, grid=GRID) -> tuple[float, str]:
     s0, s1 = share[i - 1], share[i]
     frac = (s0 - 0.5) / (s0 - s1)
     return float(grid[i - 1] + frac * (grid[i] - grid[i - 1])), "crossed"
-
-
-def mean_interval(values) -> dict:
-    """Mean and two-sided 95% Student-t interval of ``values`` (n, mean, low, high)."""
-    from scipy import stats
-
-    v = np.asarray([x for x in values if np.isfinite(x)], np.float64)
-    if v.size == 0:
-        return {"n": 0, "mean": None, "low": None, "high": None}
-    mean = float(v.mean())
-    if v.size == 1:
-        return {"n": 1, "mean": mean, "low": None, "high": None}
-    half = float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
-    return {"n": int(v.size), "mean": mean, "low": mean - half, "high": mean + half}
 
 
 def summarize(result: dict, sweep_values, grid=GRID) -> dict:

@@ -209,3 +209,18 @@ def summarize_result(result: dict) -> dict:
             max(r["grad_steps_per_second"] for r in train) / sb3["grad_steps_per_second"]
         )
     return out
+
+
+def mean_interval(values) -> dict:
+    """Mean and two-sided 95% Student-t interval of ``values`` (n, mean, low, high)."""
+    import numpy as np
+    from scipy import stats
+
+    v = np.asarray([x for x in values if np.isfinite(x)], np.float64)
+    if v.size == 0:
+        return {"n": 0, "mean": None, "low": None, "high": None}
+    mean = float(v.mean())
+    if v.size == 1:
+        return {"n": 1, "mean": mean, "low": None, "high": None}
+    half = float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
+    return {"n": int(v.size), "mean": mean, "low": mean - half, "high": mean + half}

@@ -5,6 +5,12 @@
 #              envs (python -m benchmarks.throughput), OUT/lookahead
 #   determinism  the reacher's recipe run twice plain and twice with --deterministic
 #              (python -m benchmarks.determinism), OUT/determinism.json
+#   cheetah    the NEB halfcheetah's env throughput at 4096 and 65536 envs beside the bare engine
+#              (python -m benchmarks.throughput --env halfcheetah), OUT/cheetah/throughput.json
+#   fig6.2     Experiment 3's early-stopping study (python -m benchmarks.early_stopping),
+#              OUT/fig6.2
+#   ablation   the reacher's time-to-solve under learner settings, 5 seeds each
+#              (python -m benchmarks.ablation; ABLATION_FLAGS="--only recipe,fast"), OUT/ablation
 # Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
 set -euo pipefail
 out=${1:?usage: bash benchmarks/gpu_studies.sh OUT STUDY...}
@@ -31,6 +37,17 @@ for study in "$@"; do
       ;;
     determinism)
       python3 -m benchmarks.determinism --out "$out/determinism.json" ${DETERMINISM_FLAGS:-}
+      ;;
+    cheetah)
+      mkdir -p "$out/cheetah"
+      python3 -m benchmarks.throughput --env halfcheetah --num_envs 4096,65536 --steps 50 \
+        --out "$out/cheetah/throughput.json" ${CHEETAH_FLAGS:-} 2>&1 | tail -40
+      ;;
+    fig6.2)
+      python3 -m benchmarks.early_stopping --out "$out/fig6.2" ${FIG62_FLAGS:-}
+      ;;
+    ablation)
+      python3 -m benchmarks.ablation --out "$out/ablation" ${ABLATION_FLAGS:-}
       ;;
     *) echo "unknown study $study" >&2; exit 2 ;;
   esac

@@ -36,6 +36,7 @@ def start(
     extra: tuple[str, ...] = (),
     prefix: str = "",
     total_steps: int = 40_960_000,
+    solved_seeds: int | None = None,
 ) -> dict:
     """Launch the ``nebjax train`` subprocess; :func:`finish` waits for it and copies its logs
     to ``out_dir/<prefix>solve-<env>``.
@@ -43,7 +44,10 @@ def start(
     ``total_steps`` (per seed) replaces the recipe's training budget and is set far beyond
     what ``max_seconds`` allows, so that the run ends when enough seeds have solved or at the
     cap, not at the end of a budget (the recipe's 12.3M steps would end it after about 330 s
-    on an H100). It changes nothing else: no schedule of the recipe depends on it."""
+    on an H100). It changes nothing else: no schedule of the recipe depends on it.
+
+    The run stops once ``solved_seeds`` seeds have solved (default: more than half, which
+    fixes the median)."""
     # The run (its checkpoints are large) goes to a scratch folder; its logs are copied out.
     run_dir = tempfile.mkdtemp(prefix=f"nebjax-solve-{env}-")
     cmd = [
@@ -63,7 +67,7 @@ def start(
         "true",
         # Stop once the median is known: more than half of the seeds solved.
         "--solved_seeds",
-        str(seeds // 2 + 1),
+        str(seeds // 2 + 1 if solved_seeds is None else solved_seeds),
         "--max_seconds",
         str(max_seconds),
         "--total_steps",

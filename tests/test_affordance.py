@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from benchmarks import affordance
+from benchmarks import affordance, common
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig, Trainer
 
@@ -26,12 +26,12 @@ def test_soft_limit_interpolates_the_first_fall_below_half():
 
 
 def test_mean_interval_is_a_student_t_interval():
-    s = affordance.mean_interval([1.0, 2.0, 3.0, float("nan")])
+    s = common.mean_interval([1.0, 2.0, 3.0, float("nan")])
     # mean 2, sd 1, n 3: half-width t(0.975, 2) / sqrt 3 = 4.303 / 1.732.
     assert s["n"] == 3 and s["mean"] == pytest.approx(2.0)
     assert s["high"] - s["mean"] == pytest.approx(4.3027 / math.sqrt(3), rel=1e-4)
-    assert affordance.mean_interval([])["mean"] is None
-    assert affordance.mean_interval([2.5])["low"] is None
+    assert common.mean_interval([])["mean"] is None
+    assert common.mean_interval([2.5])["low"] is None
 
 
 def test_summary_groups_runs_by_k_and_skips_runs_without_a_side():

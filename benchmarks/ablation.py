@@ -1,0 +1,125 @@
+"""Learner ablation: time-to-solve of the reacher under learner settings, several seeds each.
+
+Each setting is the reacher's recipe under a few ``nebjax train`` flags; it runs as its own
+``nebjax train --seeds N`` command (one vmapped program; :mod:`benchmarks.solve`), alone on
+the device, until every seed has solved or ``--max_seconds`` has passed. A seed's time is
+the wall-clock from its command's start (imports and compilation included) to the first
+evaluation at or above the success rate (90% over ``eval_envs`` episodes under the task's
+rule)::
+
+    python -m benchmarks.ablation --out benchmarks/results/ablation-h100 --only recipe,fast
+
+Writes ``ablation.json`` (rewritten after every setting, so a cut-off run keeps what it
+finished) with each setting's flags, seeds solved, median time and env steps, per-seed
+times, evaluation curves and training rate, and one folder of logs per setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from benchmarks import solve
+from benchmarks.common import device_info, write_json
+
+# name -> flags on top of the reacher's recipe. "recipe" is the recipe itself.
+_FAST = (
+    "--learner.n_step 3 --learner.twin_critic true --learner.tau 0.05 "
+    "--learner.actor_lr 3e-4 --learner.critic_lr 3e-4 --learner.noise_spread 0.5"
+)
+SETTINGS: dict[str, str] = {
+    "recipe": "",
+    # Fewer, larger gradient steps: the update count per second is latency-bound.
+    "batch4096x4": "--learner.batch_size 4096 --learner.updates_per_step 4",
+    # The candidates of fast parallel off-policy learners, together.
+    "fast": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST}",
+    "fast+layer_norm": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
+    "--learner.layer_norm true",
+    "fast-n_step": "--learner.batch_size 4096 --learner.updates_per_step 4 "
+    "--learner.twin_critic true --learner.tau 0.05 --learner.actor_lr 3e-4 "
+    "--learner.critic_lr 3e-4 --learner.noise_spread 0.5",
+    "fast-twin": "--learner.batch_size 4096 --learner.updates_per_step 4 --learner.n_step 3 "
+    "--learner.tau 0.05 --learner.actor_lr 3e-4 --learner.critic_lr 3e-4 "
+    "--learner.noise_spread 0.5",
+    "fast@4096envs": f"--num_envs 4096 --learner.batch_size 8192 --learner.updates_per_step 4 "
+    f"{_FAST} --learner.buffer_capacity 4096000",
+}
+
+
+def run_setting(name: str, flags: str, out: str, seeds: int, max_seconds: float, eval_every: int):
+    run = solve.start(
+        out,
+        env="reacher2d",
+        seeds=seeds,
+        eval_every=eval_every,
+        max_seconds=max_seconds,
+        extra=tuple(flags.split()),
+        prefix=f"{name}-",
+        solved_seeds=0,  # all seeds: "N of N solved within the cap" is a target
+    )
+    result = solve.finish(run)
+    result["setting"] = name
+    result["flags"] = flags
+    return result
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--only", default="", help=f"comma-separated settings of {list(SETTINGS)}")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--max_seconds", type=float, default=120.0)
+    p.add_argument("--eval_every", type=int, default=409_600)
+    p.add_argument("--extra", default="", help="flags added to every setting (smoke runs)")
+    args = p.parse_args(argv)
+    names = [n for n in args.only.split(",") if n] or list(SETTINGS)
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown:
+        p.error(f"--only: unknown settings {unknown}; known: {list(SETTINGS)}")
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "ablation.json")
+    doc = {
+        "device": device_info(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "seeds": args.seeds,
+        "max_seconds": args.max_seconds,
+        "eval_every": args.eval_every,
+        "settings": [],
+    }
+    for name in names:
+        print(f"== {name}: {SETTINGS[name] or '(the recipe)'}", flush=True)
+        flags = f"{SETTINGS[name]} {args.extra}".strip()
+        result = run_setting(name, flags, args.out, args.seeds, args.max_seconds, args.eval_every)
+        doc["settings"].append(result)
+        write_json(path, doc)
+        print(table_row(result), flush=True)
+    print(table(doc))
+    return 0
+
+
+def table_row(r: dict) -> str:
+    if r.get("returncode"):
+        return f"| {r['setting']} | error | - | - | - |"
+    times = ", ".join("-" if s["seconds"] is None else f"{s['seconds']:.0f}" for s in r["per_seed"])
+    med = r["median_seconds"]
+    steps = r["median_env_steps"]
+    return (
+        f"| {r['setting']} | {r['solved_seeds']} / {r['seeds']} | "
+        f"{'-' if med is None else f'{med:.0f} s'} | "
+        f"{'-' if steps is None else f'{steps / 1e6:.2f}M'} | {times} |"
+    )
+
+
+def table(doc: dict) -> str:
+    """Markdown: setting, seeds solved within the cap, median time and env steps, per seed."""
+    head = (
+        f"| setting | solved within {doc['max_seconds']:.0f} s | median time | median env steps "
+        "| per seed (s) |\n|---|---:|---:|---:|---|"
+    )
+    return "\n".join([head, *(table_row(r) for r in doc["settings"])])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,245 @@
+"""Fig. 6.2: does the tank's early stopping help DDPG learn HalfCheetah with a small buffer?
+
+Settings (each ``--seeds`` runs vmapped in one program, one program per setting, run one
+after another on the device):
+
+- ``tank``: the thesis's Experiment 3, ``halfcheetah`` with its tank (Eq. 6.3 reward, the
+  episode ends when the tank empties);
+- ``no_tank``: conventional training, gym's reward ``dx/dt - 0.1 |A|^2``, the tank disabled
+  (``--env.reward gym --tank.enabled false``: it only meters);
+- ``cost_only``: the tank of the thesis's original code, whose joint displacement was always
+  0, so it charged ``m tau^2`` only (``--tank.displacement zero``).
+
+The settings differ in static structure (reward function, observation size, the tank's
+branches), so each is its own compiled program. Every run has the thesis's totals: 200,000
+env steps, a 20,000-transition FIFO buffer, the Table 4.2 learner (batch 256, Adam 1e-3,
+gamma 0.99, tau 0.001, Gaussian noise 0.1) and one gradient step per env step. The thesis
+stepped one env; here ``--num_envs`` envs per run step together and each iteration takes that
+many gradient steps, so the totals (env steps, buffer, gradient steps) stay the thesis's.
+
+Metric, the same for every setting: every ``--eval_every`` env steps the deterministic
+policy's forward distance (and gym return) over 1000 steps, evaluated with the tank
+ignored (it keeps metering, but neither decouples nor stops: "without early stopping"),
+``--eval_episodes`` episodes per run. The policies are snapshotted during training and all
+evaluated at the end in one vmapped program (1000 sequential steps cost the same for one
+policy as for hundreds)::
+
+    python -m benchmarks.early_stopping --out benchmarks/results/halfcheetah-fig6.2-h100
+
+Writes ``early_stopping.json`` (per setting, step and seed the distance and gym return;
+per setting and step the mean and 95% t-interval over seeds; the final difference of
+``tank`` against ``no_tank`` with its Welch interval; device, wall-clock) and
+``fig6.2.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+from benchmarks.common import device_info, mean_interval, write_json
+
+SETTINGS: dict[str, tuple[dict, dict]] = {
+    # name: (tank overrides, env overrides)
+    "tank": ({}, {}),
+    "no_tank": ({"enabled": False}, {"reward": "gym"}),
+    "cost_only": ({"displacement": "zero"}, {}),
+}
+
+
+def trainer_for(setting: str, args):
+    from train.ddpg import LearnerConfig
+    from train.loop import TrainConfig, Trainer
+
+    tank, env = SETTINGS[setting]
+    config = TrainConfig(
+        env=args.env,
+        num_envs=args.num_envs,
+        total_steps=args.total_steps,
+        seed=args.seed,
+        seeds=args.seeds,
+        log_every=args.eval_every,
+        eval_every=0,
+        eval_envs=args.eval_episodes,
+        checkpoint_every=0,
+        episode_length=args.episode_length,
+    )
+    learner = LearnerConfig(
+        batch_size=256,
+        updates_per_step=args.num_envs,  # one gradient step per env step
+        buffer_capacity=args.buffer,
+        **({"actor_hidden": (32,), "critic_hidden": (32,)} if args.tiny else {}),
+    )
+    return Trainer(config, learner, tank=tank or None, env_overrides=env)
+
+
+def train_setting(setting: str, args) -> dict:
+    """Train one setting's runs; return the actor snapshots and the training log."""
+    import jax
+
+    from train.loop import host_stats
+
+    trainer = trainer_for(setting, args)
+    t0 = time.time()
+    ls = trainer.init_runs()
+    chunk = trainer.chunk_fn()
+    snapshots = [jax.device_get(ls.agent.actor)]
+    log = []
+    for i in range(trainer.config.num_chunks):
+        ls, stats = chunk(ls)
+        snapshots.append(jax.device_get(ls.agent.actor))
+        row = host_stats(stats)
+        row["step"] = (i + 1) * trainer.config.log_every
+        row["wall_time"] = time.time() - t0
+        log.append(row)
+        print(
+            f"  {setting} step {row['step']}: return {np.mean(row['return']):.1f}, "
+            f"depleted {np.mean(row['depleted_fraction']):.2f}, {row['wall_time']:.0f} s",
+            flush=True,
+        )
+    return {
+        "trainer": trainer,
+        "snapshots": snapshots,
+        "log": log,
+        "train_seconds": time.time() - t0,
+    }
+
+
+def evaluate_snapshots(trainer, snapshots, seed: int) -> dict[str, np.ndarray]:
+    """Every snapshot of every run in one vmapped program: ``(snapshots, runs)`` arrays of
+    the mean forward distance and gym return over the evaluation episodes."""
+    import jax
+    import jax.numpy as jnp
+
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *snapshots)
+    runs = trainer.config.runs
+    fn = trainer.evaluate if runs == 1 else jax.vmap(trainer.evaluate)
+    keys = jax.random.split(jax.random.PRNGKey(seed), (len(snapshots), runs))
+    if runs == 1:
+        keys = keys[:, 0]
+    ev = jax.device_get(jax.jit(jax.vmap(fn))(stacked, keys))
+    out = {
+        k: np.asarray(ev[f"eval/{k}"]).reshape(len(snapshots), runs)
+        for k in ("forward_distance", "gym_return")
+    }
+    out["depleted_rate"] = np.asarray(ev["eval/depleted_rate"]).reshape(len(snapshots), runs)
+    return out
+
+
+def welch_interval(a, b) -> dict:
+    """Difference of means ``mean(a) - mean(b)`` with a 95% Welch t-interval."""
+    from scipy import stats
+
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    diff = float(a.mean() - b.mean())
+    se = float(np.sqrt(va + vb))
+    dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)) if se > 0 else 1.0
+    half = float(stats.t.ppf(0.975, dof) * se)
+    return {"difference": diff, "low": diff - half, "high": diff + half, "dof": float(dof)}
+
+
+def plot(doc: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, s in doc["settings"].items():
+        steps = np.asarray(s["steps"])
+        for ax, key in zip(axes, ("forward_distance", "gym_return"), strict=True):
+            summary = s["summary"][key]
+            mean = np.asarray([x["mean"] for x in summary], np.float64)
+            low = np.asarray([x["low"] for x in summary], np.float64)
+            high = np.asarray([x["high"] for x in summary], np.float64)
+            ax.plot(steps, mean, label=f"{name} ({s['seeds']} seeds)")
+            ax.fill_between(steps, low, high, alpha=0.2)
+    axes[0].set_ylabel("forward distance over 1000 steps (m)")
+    axes[1].set_ylabel("gym return over 1000 steps")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle(f"HalfCheetah, 20k FIFO buffer: mean and 95% interval ({doc['device']['device']})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--only", default="", help=f"comma-separated settings of {list(SETTINGS)}")
+    p.add_argument("--env", default="halfcheetah")
+    p.add_argument("--seeds", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num_envs", type=int, default=100, help="envs per run")
+    p.add_argument("--total_steps", type=int, default=200_000, help="env steps per run")
+    p.add_argument("--buffer", type=int, default=20_000, help="FIFO replay transitions")
+    p.add_argument("--eval_every", type=int, default=10_000)
+    p.add_argument("--eval_episodes", type=int, default=4, help="episodes per run and snapshot")
+    p.add_argument("--episode_length", type=int, default=1000)
+    p.add_argument("--tiny", action="store_true", help="small networks (smoke runs)")
+    args = p.parse_args(argv)
+    names = [n for n in args.only.split(",") if n] or list(SETTINGS)
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown:
+        p.error(f"--only: unknown settings {unknown}; known: {list(SETTINGS)}")
+    for name in ("num_envs", "total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.eval_every % args.num_envs or args.total_steps % args.eval_every:
+        p.error("--eval_every must be a multiple of --num_envs and divide --total_steps")
+    if args.buffer % args.num_envs:
+        p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({args.num_envs})")
+    for name in names:  # every configuration error before anything compiles
+        trainer_for(name, args)
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "early_stopping.json")
+    t_start = time.time()
+    doc = {
+        "device": device_info(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "config": {k: v for k, v in vars(args).items() if k not in ("out", "only")},
+        "settings": {},
+    }
+    for name in names:
+        print(f"== {name}", flush=True)
+        trained = train_setting(name, args)
+        t_eval = time.time()
+        ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
+        steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
+        doc["settings"][name] = {
+            "tank": SETTINGS[name][0],
+            "env": SETTINGS[name][1],
+            "seeds": args.seeds,
+            "steps": steps,
+            "per_seed": {k: v.tolist() for k, v in ev.items()},
+            "summary": {
+                k: [mean_interval(row) for row in ev[k]] for k in ("forward_distance", "gym_return")
+            },
+            "training": trained["log"],
+            "train_seconds": trained["train_seconds"],
+            "eval_seconds": time.time() - t_eval,
+        }
+        final = doc["settings"][name]["summary"]["forward_distance"][-1]
+        print(f"  {name}: final forward distance {final['mean']:.2f} m", flush=True)
+        doc["wall_seconds"] = time.time() - t_start
+        if "tank" in doc["settings"] and "no_tank" in doc["settings"]:
+            a, b = doc["settings"]["tank"]["per_seed"], doc["settings"]["no_tank"]["per_seed"]
+            doc["final_difference_tank_minus_no_tank"] = {
+                k: welch_interval(a[k][-1], b[k][-1]) for k in ("forward_distance", "gym_return")
+            }
+        write_json(path, doc)
+        plot(doc, os.path.join(args.out, "fig6.2.png"))
+    print(f"wall-clock {doc['wall_seconds']:.0f} s; {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

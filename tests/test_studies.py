@@ -1,0 +1,52 @@
+"""Pure parts of the learner ablation and the early-stopping study."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from benchmarks import ablation, early_stopping
+
+
+def test_welch_interval_matches_scipy():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(1.0, 1.0, 8), rng.normal(0.0, 3.0, 8)
+    got = early_stopping.welch_interval(a, b)
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert got["difference"] == pytest.approx(a.mean() - b.mean())
+    assert (got["low"], got["high"]) == pytest.approx((ci.low, ci.high))
+
+
+def test_ablation_table_counts_unsolved_seeds():
+    doc = {
+        "max_seconds": 120.0,
+        "settings": [
+            {
+                "setting": "fast",
+                "returncode": 0,
+                "seeds": 3,
+                "solved_seeds": 2,
+                "median_seconds": 80.0,
+                "median_env_steps": 2.5e6,
+                "per_seed": [
+                    {"seconds": 70.0, "env_steps": 2e6},
+                    {"seconds": None, "env_steps": None},
+                    {"seconds": 80.0, "env_steps": 2.5e6},
+                ],
+            },
+            {"setting": "broken", "returncode": 1},
+        ],
+    }
+    lines = ablation.table(doc).splitlines()
+    assert lines[2] == "| fast | 2 / 3 | 80 s | 2.50M | 70, -, 80 |"
+    assert lines[3].startswith("| broken | error")
+
+
+def test_study_settings_are_refused_before_compiling():
+    with pytest.raises(SystemExit):
+        early_stopping.main(["--out", "/tmp/x", "--only", "tank,nope"])
+    with pytest.raises(SystemExit):
+        early_stopping.main(["--out", "/tmp/x", "--num_envs", "3"])  # 10000 % 3
+    with pytest.raises(SystemExit):
+        ablation.main(["--out", "/tmp/x", "--only", "nope"])
