@@ -205,6 +205,12 @@ class Reacher2D(MjxEnv):
         q, qd = data.qpos[:2], data.qvel[:2]
         return jnp.concatenate([jnp.cos(q), jnp.sin(q), qd, target, self.end_effector(data)])
 
+    def render_markers(self, state: State) -> list:
+        """What a video shows that the model does not: the target, ``[(pos, radius, rgba)]``."""
+        x, y = state.info["target"][0], state.info["target"][1]
+        pos = jnp.stack([x, y, jnp.full((), 0.2)])
+        return [(pos, self.config.success_distance, jnp.array([0.2, 0.8, 0.2, 1.0]))]
+
     def potential(self, state: State) -> jax.Array:
         """``V(S) = D``: planar distance from end effector to target (Eq. 4.4)."""
         return jnp.linalg.norm(self.end_effector(state.pipeline_state) - state.info["target"])

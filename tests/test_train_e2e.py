@@ -166,8 +166,16 @@ def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, mo
     assert last["solved_wall_time"] == [last["eval_wall_time"]] * 2
     # The stopped run left a checkpoint; a multi-seed run evaluates seed by seed.
     monkeypatch.undo()
-    assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1"]) == 0
+    from train.video import check_rendering
+
+    render = check_rendering() is None  # the video where MuJoCo can render (test_video.py)
+    video = ["--video", str(out / "seed1.mp4")] if render else []
+    with pytest.raises(SystemExit, match="must end in .mp4"):
+        main(["eval", str(out), "--video", str(out / "seed1.gif")])
+    assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1", *video]) == 0
     ev = json.load(open(out / "eval.json"))
+    if render:
+        assert (out / "seed1.mp4").stat().st_size > 1000 and ev["video"]["frames"] == 200
     assert ev["seeds"] == 2 and len(ev["eval/success_rate"]) == 2
     assert ev["sweep"] == {"feeding_coefficient": [5.0, 15.0]}
     assert ev["eval/max_energy/mean"] == pytest.approx(np.mean(ev["eval/max_energy"]))

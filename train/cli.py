@@ -495,6 +495,14 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     seeds = tc.runs  # every vmapped run: seeds x swept values
     if not 0 <= args.plot_seed < seeds:
         raise SystemExit(f"nebjax: error: --plot_seed {args.plot_seed}: the run has {seeds} runs")
+    if args.video:
+        if not args.video.endswith(".mp4"):
+            raise SystemExit(f"nebjax: error: --video {args.video}: the file must end in .mp4")
+        from train.video import check_rendering
+
+        reason = check_rendering()
+        if reason:
+            raise SystemExit(f"nebjax: error: --video: {reason}")
 
     import jax
     import jax.numpy as jnp
@@ -534,6 +542,11 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
         seed=args.seed,
         sweep=value,
     )
+    if args.video:
+        from train import video
+
+        out["video"] = video.rollout_video(trainer, actor, args.video, seed=args.seed, sweep=value)
+        _atomic_json(os.path.join(args.run_dir, name), out)
     print(json.dumps(out, indent=2))
     return 0
 
@@ -572,6 +585,9 @@ def main(argv: list[str] | None = None) -> int:
     p_eval.add_argument("run_dir")
     p_eval.add_argument("--episodes", type=int, default=1000)
     p_eval.add_argument("--obstacles", type=int, default=0)
+    p_eval.add_argument(
+        "--video", default=None, help="also render one episode (of --plot_seed) to this MP4"
+    )
     p_eval.add_argument("--seed", type=int, default=123)
     p_eval.add_argument(
         "--plot_seed", type=int, default=0, help="which run of a --seeds N run to plot"
