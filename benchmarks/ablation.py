@@ -25,9 +25,11 @@ from benchmarks import solve
 from benchmarks.common import device_info, write_json
 
 # name -> flags on top of the reacher's recipe. "recipe" is the recipe itself.
+# The recipe decays the noise over 10,000 iterations; a 2-minute run has about 3,000.
 _FAST = (
     "--learner.n_step 3 --learner.twin_critic true --learner.tau 0.05 "
-    "--learner.actor_lr 3e-4 --learner.critic_lr 3e-4 --learner.noise_spread 0.5"
+    "--learner.actor_lr 3e-4 --learner.critic_lr 3e-4 --learner.noise_spread 0.5 "
+    "--learner.noise_decay_steps 2000"
 )
 SETTINGS: dict[str, str] = {
     "recipe": "",
@@ -37,12 +39,10 @@ SETTINGS: dict[str, str] = {
     "fast": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST}",
     "fast+layer_norm": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
     "--learner.layer_norm true",
-    "fast-n_step": "--learner.batch_size 4096 --learner.updates_per_step 4 "
-    "--learner.twin_critic true --learner.tau 0.05 --learner.actor_lr 3e-4 "
-    "--learner.critic_lr 3e-4 --learner.noise_spread 0.5",
-    "fast-twin": "--learner.batch_size 4096 --learner.updates_per_step 4 --learner.n_step 3 "
-    "--learner.tau 0.05 --learner.actor_lr 3e-4 --learner.critic_lr 3e-4 "
-    "--learner.noise_spread 0.5",
+    "fast-n_step": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
+    "--learner.n_step 1",
+    "fast-twin": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
+    "--learner.twin_critic false",
     "fast@4096envs": f"--num_envs 4096 --learner.batch_size 8192 --learner.updates_per_step 4 "
     f"{_FAST} --learner.buffer_capacity 4096000",
 }

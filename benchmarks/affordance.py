@@ -26,7 +26,7 @@ Every episode starts from the same state and the policy is deterministic, so wit
 each (run, M) would be one episode repeated; the study adds Gaussian action noise of
 standard deviation ``--noise`` (default 0.05, the recipe's final exploration noise) so that
 the push share is a share. One jitted program plays every run's episodes (runs x
-episodes, vmapped) on given masses; the study calls it once per grid mass.
+episodes, vmapped) on given masses, and one more plays every grid mass at once.
 
 Writes ``soft_limit.json`` (per-run limits and push/round/fail shares per mass, per-K mean
 and 95% t-interval over runs with a limit, the thesis's values, the device, wall-clock
@@ -102,9 +102,9 @@ def measure(trainer, actors, sweep, key, episodes: int, noise: float, grid=GRID)
     """Preferred sides and push / round / fail shares on the grid, for every run at once.
 
     ``actors``: the runs' actor parameters stacked on a leading axis; ``sweep``: each run's
-    swept value (or None). One jitted program plays ``episodes`` episodes of every run on
-    given masses; it is called once with both boxes light, then once per grid mass with the
-    heavy box on each run's preferred side. Returns numpy arrays: ``light_success`` and
+    swept value (or None). One jitted program plays ``episodes`` episodes of every run with
+    both boxes light; a second plays every grid mass at once, the heavy box on each run's
+    preferred side. Returns numpy arrays: ``light_success`` and
     ``light_positive`` ``(runs,)``, ``side`` ``(runs,)`` (+1, -1, or 0 with no preferred
     side), and ``push``, ``round``, ``fail`` ``(runs, len(grid))``.
     """
@@ -119,23 +119,37 @@ def measure(trainer, actors, sweep, key, episodes: int, noise: float, grid=GRID)
         return outcomes(trainer, actor, value if has_sweep else None, box_mass, key, noise)
 
     play = jax.jit(jax.vmap(one_run))
-    k_light, *k_grid = jax.random.split(key, 1 + len(grid))
+    # Every grid mass at once: a rollout costs its 200 sequential steps whatever the batch.
+    play_grid = jax.jit(jax.vmap(jax.vmap(one_run), in_axes=(None, None, 0, 0)))
+    k_light, k_grid = jax.random.split(key)
 
-    def shares(box_mass, k):
-        ok, pos = jax.device_get(play(actors, values, box_mass, jax.random.split(k, runs)))
-        return np.asarray(ok, bool), np.asarray(pos, bool)
-
-    ok, pos = shares(np.full((runs, episodes, 2), LIGHT, np.float32), k_light)
+    ok, pos = (
+        np.asarray(x, bool)
+        for x in jax.device_get(
+            play(
+                actors,
+                values,
+                np.full((runs, episodes, 2), LIGHT, np.float32),
+                jax.random.split(k_light, runs),
+            )
+        )
+    )
     n_ok, n_pos = ok.sum(1), pos.sum(1)
     side = np.where(n_ok == 0, 0, np.where(2 * n_pos >= n_ok, 1, -1))
-    push, round_, fail = (np.zeros((runs, len(grid))) for _ in range(3))
-    for j, (mass, k) in enumerate(zip(grid, k_grid, strict=True)):
-        pair = np.where((side >= 0)[:, None], [mass, LIGHT], [LIGHT, mass]).astype(np.float32)
-        ok_m, pos_m = shares(np.repeat(pair[:, None], episodes, axis=1), k)
-        on_side = np.where((side >= 0)[:, None], pos_m, ok_m & ~pos_m)
-        push[:, j] = on_side.mean(1)
-        round_[:, j] = ok_m.mean(1) - push[:, j]
-        fail[:, j] = 1.0 - ok_m.mean(1)
+    masses = np.asarray(grid, np.float32)[:, None]  # (grid, 1)
+    light = np.full_like(masses, LIGHT)
+    heavy_pos = np.stack([masses, light], -1)  # (grid, 1, 2): the heavy box at +pi/4
+    heavy_neg = np.stack([light, masses], -1)
+    pair = np.where((side >= 0)[None, :, None], heavy_pos, heavy_neg)  # (grid, runs, 2)
+    box_mass = np.repeat(pair[:, :, None], episodes, axis=2).astype(np.float32)
+    keys = jax.random.split(k_grid, len(grid) * runs).reshape(len(grid), runs, -1)
+    ok_m, pos_m = (
+        np.asarray(x, bool) for x in jax.device_get(play_grid(actors, values, box_mass, keys))
+    )  # (grid, runs, episodes)
+    on_side = np.where((side >= 0)[None, :, None], pos_m, ok_m & ~pos_m)
+    push = on_side.mean(2).T  # (runs, grid)
+    round_ = ok_m.mean(2).T - push
+    fail = 1.0 - ok_m.mean(2).T
     return {
         "light_success": ok.mean(1),
         "light_positive": pos.mean(1),
@@ -250,11 +264,18 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=64, help="episodes per (run, mass)")
     p.add_argument("--noise", type=float, default=0.05, help="action noise std in the study")
     p.add_argument("--seed", type=int, default=2024)
+    p.add_argument(
+        "--grid_step", type=float, default=0.1, help="kg between grid masses (0.2 ... 4.0)"
+    )
     args, extra = p.parse_known_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if not args.noise >= 0:
         p.error(f"--noise must be >= 0, got {args.noise}")
+    if not 0 < args.grid_step <= GRID[-1] - GRID[0]:
+        p.error(f"--grid_step must be in (0, {GRID[-1] - GRID[0]:.1f}] kg, got {args.grid_step}")
+    n = int(round((GRID[-1] - GRID[0]) / args.grid_step))
+    grid = tuple(round(GRID[0] + (GRID[-1] - GRID[0]) * i / n, 3) for i in range(n + 1))
     if args.run and extra:
         p.error(f"training flags {extra} given with --run (which skips training)")
     t_start = time.time()
@@ -280,10 +301,10 @@ def main(argv=None) -> int:
     trainer, actors, sweep, step = load(run_dir)
     t0 = time.time()
     result = measure(
-        trainer, actors, sweep, jax.random.PRNGKey(args.seed), args.episodes, args.noise
+        trainer, actors, sweep, jax.random.PRNGKey(args.seed), args.episodes, args.noise, grid
     )
     measure_seconds = time.time() - t0
-    summary = summarize(result, sweep)
+    summary = summarize(result, sweep, grid)
     out = {
         "device": device_info(),
         "run_dir": run_dir,
@@ -293,20 +314,20 @@ def main(argv=None) -> int:
         "first falls below 0.5 (linear interpolation), other box 0.2 kg; see module docstring",
         "episodes_per_mass": args.episodes,
         "noise": args.noise,
-        "grid_kg": list(GRID),
+        "grid_kg": list(grid),
         "train_seconds": train_seconds,
         "measure_seconds": measure_seconds,
         "total_seconds": time.time() - t_start,
         **summary,
     }
     write_json(os.path.join(args.out, "soft_limit.json"), out)
-    plot(summary, os.path.join(args.out, "push_share.png"))
+    plot(summary, os.path.join(args.out, "push_share.png"), grid)
     for k, s in summary["per_k"].items():
         lo = "" if s["low"] is None else f" [{s['low']:.2f}, {s['high']:.2f}]"
         mean = "n/a" if s["mean"] is None else f"{s['mean']:.2f}"
         print(
             f"K={k}: soft limit {mean}{lo} kg over {s['n']} of {s['runs']} runs "
-            f"({s['censored']} censored at {GRID[-1]}); thesis {s['thesis']}"
+            f"({s['censored']} censored at {grid[-1]}); thesis {s['thesis']}"
         )
     print(
         f"total {out['total_seconds']:.0f} s (training {train_seconds} s, "

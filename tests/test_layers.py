@@ -8,8 +8,8 @@ import sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAYERS = ("nebjax", "envs", "train", "benchmarks")
-# The one import up a layer: `nebjax bench` loads the suite when it is asked for.
-ALLOWED_UP = {("train.cli", "benchmarks.suite")}
+# The imports up a layer: `nebjax bench` and `nebjax reproduce` load their module when asked.
+ALLOWED_UP = {("train.cli", "benchmarks.suite"), ("train.cli", "benchmarks.reproduce")}
 
 
 def _modules() -> dict[str, pathlib.Path]:

@@ -1,4 +1,4 @@
-"""The ``nebjax`` command line: ``train``, ``eval``, ``envs``, ``bench``.
+"""The ``nebjax`` command line: ``train``, ``eval``, ``envs``, ``bench``, ``reproduce``.
 
 Flags parse straight into the config dataclasses: ``--num_envs`` etc. into
 :class:`train.loop.TrainConfig`, ``--learner.X`` into :class:`train.ddpg.LearnerConfig`,
@@ -567,6 +567,12 @@ def cmd_bench(args: argparse.Namespace, rest: list[str]) -> int:
     return suite.main(rest)
 
 
+def cmd_reproduce(args: argparse.Namespace, rest: list[str]) -> int:
+    from benchmarks import reproduce
+
+    return reproduce.main(rest)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="nebjax", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -598,10 +604,21 @@ def main(argv: list[str] | None = None) -> int:
         add_help=False,
         help="run the benchmark suite (nebjax bench --help: benchmarks.suite's flags)",
     )
+    sub.add_parser(
+        "reproduce",
+        add_help=False,
+        help="regenerate the thesis's results beside the thesis's values (--help: its flags)",
+    )
     args, rest = parser.parse_known_args(argv)
-    if args.command not in ("train", "bench") and rest:
+    if args.command not in ("train", "bench", "reproduce") and rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
-    commands = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "bench": cmd_bench}
+    commands = {
+        "train": cmd_train,
+        "eval": cmd_eval,
+        "envs": cmd_envs,
+        "bench": cmd_bench,
+        "reproduce": cmd_reproduce,
+    }
     return commands[args.command](args, rest)
 
 

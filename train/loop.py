@@ -276,9 +276,10 @@ class Trainer:
             )
 
     @classmethod
-    def from_run(cls, run_dir: str, **train) -> Trainer:
+    def from_run(cls, run_dir: str, env: dict | None = None, **train) -> Trainer:
         """The trainer of a run directory's saved ``config.json``, with ``train`` replacing
-        some of its :class:`TrainConfig` values (e.g. ``eval_envs``)."""
+        some of its :class:`TrainConfig` values (e.g. ``eval_envs``) and ``env`` some of its
+        task settings (e.g. ``num_obstacles``)."""
         import json
 
         with open(os.path.join(run_dir, "config.json")) as f:
@@ -288,7 +289,7 @@ class Trainer:
             TrainConfig(**{**saved["train"], **train}),
             LearnerConfig(**learner),
             tank=saved["tank"] or None,
-            env_overrides=saved["env"],
+            env_overrides={**saved["env"], **(env or {})},
         )
 
     # ---- state -------------------------------------------------------------------------

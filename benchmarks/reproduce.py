@@ -1,0 +1,463 @@
+"""``nebjax reproduce``: the thesis's results regenerated and set beside the thesis's values.
+
+    nebjax reproduce --out DIR [--only ITEM,...] [--budget full|smoke] [--force]
+
+Items (each several seeds in one vmapped program; each writes ``DIR/ITEM/result.json`` and
+its plots, and a rerun skips an item whose ``result.json`` exists unless ``--force``):
+
+- ``fig4.6-4.7``: the reacher's training return and highest tank level per episode; the
+  tank never exceeds ``Emax`` in any logged step of any seed.
+- ``fig4.8``: inference tracking of moving targets: success rate under the task's rule per
+  seed and a rollout video (MP4) with the tank level beside the arm.
+- ``fig4.9``: ISP against obstacles: inference with 3 boxes, decoupling kept simulating;
+  the share of episodes that empty the tank among those that touch a box and those that
+  do not, and the tank level over time of touching episodes.
+- ``fig4.10``: average power while learning, ``K = 1000`` against ``K = 8``, stationary
+  targets, one sweep program.
+- ``table5.2``: the soft mass limit per K (:mod:`benchmarks.affordance`).
+- ``fig6.2``: early stopping under a small buffer (:mod:`benchmarks.early_stopping`).
+
+``fig4.8`` and ``fig4.9`` evaluate the run that ``fig4.6-4.7`` trained. ``DIR/report.md``
+is rewritten after every item: per item the thesis's value, nebjax's with its 95% interval
+over seeds, and a verdict. ``--budget smoke`` shrinks every budget to seconds (the CPU test
+of every item's code path; its numbers mean nothing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from benchmarks.common import device_info, mean_interval, write_json
+
+ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
+
+_TINY = [
+    "--learner.actor_hidden", "8", "--learner.critic_hidden", "8", "--learner.batch_size", "8",
+    "--learner.updates_per_step", "1", "--learner.buffer_capacity", "64", "--checkpoint_every", "0",
+]  # fmt: skip
+BUDGETS = {
+    "full": {
+        "reacher": ["--seeds", "3"],
+        "power": ["--seeds", "4", "--total_steps", "4096000"],
+        "eval_episodes": 1000,
+        "video": (480, 360),
+        "table5.2": [],
+        "fig6.2": [],
+    },
+    "smoke": {
+        "reacher": ["--seeds", "2", "--num_envs", "8", "--total_steps", "64", "--log_every", "32"]
+        + ["--eval_every", "0", *_TINY],
+        "power": ["--seeds", "2", "--num_envs", "8", "--total_steps", "64", "--log_every", "32"]
+        + ["--eval_every", "0", *_TINY],
+        "eval_episodes": 4,
+        "video": (96, 72),
+        "table5.2": [
+            "--episodes",
+            "2",
+            "--grid_step",
+            "1.9",
+            "--num_envs",
+            "8",
+            "--total_steps",
+            "64",
+        ]
+        + ["--log_every", "32", "--eval_every", "0", "--eval_envs", "4", *_TINY],
+        "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "40", "--buffer"]
+        + ["40", "--seeds", "2", "--episode_length", "10", "--eval_episodes", "1", "--tiny"]
+        + ["--only", "tank,no_tank"],
+    },
+}
+
+
+def train(run_dir: str, flags: list[str]) -> float:
+    """``nebjax train`` in its own process, as a user runs it; its wall-clock."""
+    cmd = [sys.executable, "-m", "train.cli", "train", *flags, "--out", run_dir, "--overwrite"]
+    print("  nebjax " + " ".join(cmd[3:]), flush=True)
+    t0 = time.time()
+    if subprocess.run(cmd).returncode:
+        raise RuntimeError(f"training failed: {' '.join(cmd[3:])}")
+    return time.time() - t0
+
+
+def _rows(run_dir: str) -> list[dict]:
+    return [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+
+
+def _per_run(value, runs: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(value, np.float64), (runs,))
+
+
+def _load(run_dir: str, episodes: int, **env):
+    from train import checkpoint
+    from train.loop import Trainer
+
+    trainer = Trainer.from_run(run_dir, env=env or None, eval_envs=episodes)
+    _, params = checkpoint.restore_params(run_dir, trainer.params_like())
+    return trainer, params["actor"]
+
+
+def _evaluate(trainer, actor, seed: int = 123) -> dict[str, np.ndarray]:
+    """Every run's evaluation (the task's rule), ``(runs,)`` arrays."""
+    import jax
+
+    runs = trainer.config.runs
+    sweep = trainer.run_sweep_values()
+    keys = (
+        jax.random.split(jax.random.PRNGKey(seed), runs) if runs > 1 else jax.random.PRNGKey(seed)
+    )
+    value = None if sweep is None else jax.numpy.asarray(sweep if runs > 1 else sweep[0])
+    ev = jax.device_get(trainer.evaluate_fn()(actor, keys, value))
+    return {k: _per_run(v, runs) for k, v in ev.items()}
+
+
+def _keep_logs(run_dir: str, out: str) -> None:
+    """A run's logs and plots next to the item's result (its checkpoints stay in --work)."""
+    for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
+        if os.path.exists(os.path.join(run_dir, name)):
+            shutil.copy(os.path.join(run_dir, name), os.path.join(out, name))
+
+
+def item_training(out: str, budget: dict, run_dir: str) -> dict:
+    import envs
+
+    seconds = train(run_dir, ["--env", "reacher2d", *budget["reacher"]])
+    _keep_logs(run_dir, out)
+    rows = _rows(run_dir)
+    config = json.load(open(os.path.join(run_dir, "config.json")))
+    runs = config["train"]["seeds"]
+    highest = max(float(np.max(r["max_energy"])) for r in rows)
+    e_max = float(config["tank"].get("e_max", envs.spec("reacher2d").tank.e_max))
+    final_return = _per_run(rows[-1]["return"], runs)
+    ok = highest <= e_max
+    return {
+        "thesis": "training return rises over episodes (Fig. 4.6); the tank level never "
+        f"exceeds Emax = {e_max:g} J (Fig. 4.7)",
+        "value": f"highest level in any logged step of {runs} seeds: {highest:.3f} J; final "
+        f"training return {_ci(mean_interval(final_return))}",
+        "verdict": "reproduced" if ok else "differs: the level exceeded Emax",
+        "highest_level": highest,
+        "final_return": mean_interval(final_return),
+        "return_curve": [float(np.mean(r["return"])) for r in rows],
+        "steps": [r["step"] for r in rows],
+        "train_seconds": seconds,
+        "files": ["return.png", "tank.png"],
+    }
+
+
+def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
+    from train import video
+
+    trainer, actor = _load(training_dir, budget["eval_episodes"])
+    ev = _evaluate(trainer, actor)
+    success = ev["eval/success_rate"]
+    result = {
+        "thesis": "the trained arm tracks moving targets in inference (Fig. 4.8; no rate given)",
+        "value": f"success under the task's rule: {_ci(mean_interval(success), pct=True)} over "
+        f"{len(success)} seeds, {budget['eval_episodes']} episodes each",
+        "verdict": "reproduced" if np.mean(success) >= 0.9 else "differs: below 90% success",
+        "success_rate": success.tolist(),
+        "depleted_rate": ev["eval/depleted_rate"].tolist(),
+        "files": [],
+    }
+    reason = video.check_rendering()
+    if reason:
+        result["video"] = f"not rendered: {reason}"
+        return result
+    import jax
+
+    first = jax.tree.map(lambda x: x[0], actor) if trainer.config.runs > 1 else actor
+    value = trainer.run_sweep_values()
+    w, h = budget["video"]
+    path = os.path.join(out, "tracking.mp4")
+    result["video"] = video.rollout_video(
+        trainer,
+        first,
+        path,
+        seed=7,
+        sweep=None if value is None else float(value[0]),
+        width=w,
+        height=h,
+    )
+    result["video"]["path"] = "tracking.mp4"
+    result["files"].append("tracking.mp4")
+    return result
+
+
+def item_obstacles(out: str, budget: dict, training_dir: str) -> dict:
+    """Inference with 3 obstacles; per episode whether the arm touched a box and whether the
+    tank emptied (the controller then decoupled, the episode kept simulating)."""
+    import jax
+    import jax.numpy as jnp
+
+    trainer, actor = _load(training_dir, budget["eval_episodes"], num_obstacles=3)
+    env = trainer.eval_env
+    n, length, runs = budget["eval_episodes"], trainer.episode_length, trainer.config.runs
+
+    def episodes(actor, key):
+        state = jax.vmap(env.reset)(jax.random.split(key, n))
+
+        def body(state, _):
+            nstate = jax.vmap(env.step)(state, trainer.ddpg.act(actor, state.obs))
+            data = nstate.pipeline_state
+            contact = getattr(
+                data, "_impl", data
+            ).contact  # arm-box pairs only: floor collides with nothing
+            touching = jnp.any(contact.dist < 0, axis=-1)
+            return nstate, (touching, nstate.info["tank"].energy, nstate.info["tank"].depleted)
+
+        _, trace = jax.lax.scan(body, state, None, length)
+        return trace
+
+    fn = jax.jit(jax.vmap(episodes) if runs > 1 else episodes)
+    keys = jax.random.split(jax.random.PRNGKey(99), runs) if runs > 1 else jax.random.PRNGKey(99)
+    touching, energy, depleted = (np.asarray(x) for x in jax.device_get(fn(actor, keys)))
+    if runs == 1:
+        touching, energy, depleted = touching[None], energy[None], depleted[None]
+    touched = touching.any(axis=1)  # (runs, episodes)
+    emptied = depleted.any(axis=1)
+    with_contact = [
+        float(emptied[r][touched[r]].mean()) if touched[r].any() else np.nan for r in range(runs)
+    ]
+    without = [
+        float(emptied[r][~touched[r]].mean()) if (~touched[r]).any() else np.nan
+        for r in range(runs)
+    ]
+    _plot_obstacles(os.path.join(out, "tank_with_contact.png"), energy, touched, trainer)
+    a, b = mean_interval(with_contact), mean_interval(without)
+    differs = a["mean"] is not None and b["mean"] is not None and a["mean"] > b["mean"]
+    return {
+        "thesis": "pushing against an obstacle drains the tank without feeding it and the arm "
+        "decouples (ISP, Fig. 4.9)",
+        "value": f"episodes that empty the tank: {_ci(a, pct=True)} of those touching a box, "
+        f"{_ci(b, pct=True)} of the others ({runs} seeds, {n} episodes each, 3 boxes)",
+        "verdict": "reproduced"
+        if differs
+        else "differs: touching a box does not empty the tank more often",
+        "touched_share": touched.mean(axis=1).tolist(),
+        "emptied_with_contact": with_contact,
+        "emptied_without_contact": without,
+        "files": ["tank_with_contact.png"],
+    }
+
+
+def _plot_obstacles(path, energy, touched, trainer):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(1, energy.shape[1] + 1) * trainer.eval_env.dt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    shown = 0
+    for r in range(energy.shape[0]):
+        for e in np.flatnonzero(touched[r])[:3]:
+            ax.plot(t, energy[r, :, e], alpha=0.7)
+            shown += 1
+    ax.axhline(float(trainer.tank_for().e_max), color="k", ls="--", label="Emax")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("tank level (J)")
+    ax.set_title(f"Episodes that touch a box ({shown} shown; Fig. 4.9)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def item_power(out: str, budget: dict, run_dir: str) -> dict:
+    flags = ["--env", "reacher2d", "--sweep", "k=8,1000", "--env.omega_max", "0"]
+    seconds = train(run_dir, flags + budget["power"])
+    _keep_logs(run_dir, out)
+    rows = _rows(run_dir)
+    config = json.load(open(os.path.join(run_dir, "config.json")))
+    seeds = config["train"]["seeds"]
+    runs = 2 * seeds
+    dt = 0.1  # the reacher's control period: 2 x 0.05 s
+    # Average power per episode while learning, over the last half of the logged chunks.
+    late = rows[len(rows) // 2 :]
+    power = np.mean(
+        [
+            _per_run(r["episode_energy_out"], runs)
+            / np.maximum(_per_run(r["episode_length"], runs) * dt, 1e-9)
+            for r in late
+        ],
+        axis=0,
+    )
+    k8, k1000 = mean_interval(power[:seeds]), mean_interval(power[seeds:])
+    lower = k8["mean"] is not None and k1000["mean"] is not None and k8["mean"] < k1000["mean"]
+    return {
+        "thesis": "average power while learning: about 4 W with K = 1000, much less with K = 8 "
+        "(Fig. 4.10)",
+        "value": f"K = 1000: {_ci(k1000)} W; K = 8: {_ci(k8)} W ({seeds} seeds each, last half "
+        "of training)",
+        "verdict": "reproduced" if lower else "differs: K = 8 does not use less power",
+        "power_k8": power[:seeds].tolist(),
+        "power_k1000": power[seeds:].tolist(),
+        "train_seconds": seconds,
+        "files": ["tank.png"],
+    }
+
+
+def item_table52(out: str, budget: dict, run_dir: str) -> dict:
+    from benchmarks import affordance
+
+    if affordance.main(["--out", out, "--run_dir", run_dir, *budget["table5.2"]]):
+        raise RuntimeError("the Table 5.2 study failed")
+    s = json.load(open(os.path.join(out, "soft_limit.json")))
+    parts, close = [], []
+    for k, v in s["per_k"].items():
+        parts.append(f"K={k}: {_ci(v)} kg (thesis {v['thesis']})")
+        close.append(v["mean"] is not None and abs(v["mean"] - v["thesis"]) <= 0.3)
+    means = [v["mean"] for v in s["per_k"].values()]
+    rising = all(m is not None for m in means) and all(
+        a < b for a, b in zip(means[:-1], means[1:], strict=True)
+    )
+    return {
+        "thesis": "soft mass limit rises with K: 2.5 / 2.6 / 3.0 kg for K = 1.5 / 2.0 / 2.5",
+        "value": "; ".join(parts),
+        "verdict": "reproduced" if rising and all(close) else "differs (see soft_limit.json)",
+        "files": ["soft_limit.json", "push_share.png"],
+    }
+
+
+def item_fig62(out: str, budget: dict) -> dict:
+    from benchmarks import early_stopping
+
+    if early_stopping.main(["--out", out, *budget["fig6.2"]]):
+        raise RuntimeError("the Fig. 6.2 study failed")
+    s = json.load(open(os.path.join(out, "early_stopping.json")))
+    d = s.get("final_difference_tank_minus_no_tank", {}).get("forward_distance")
+    if d is None:
+        value, verdict = "no comparison (a setting is missing)", "differs: not compared"
+    else:
+        value = (
+            f"final forward distance, tank minus no tank: {d['difference']:.2f} m "
+            f"[{d['low']:.2f}, {d['high']:.2f}]"
+        )
+        verdict = (
+            "reproduced" if d["low"] > 0 else "not reproduced: the interval includes 0 or is below"
+        )
+    return {
+        "thesis": "with a 20k-transition buffer the tank's early stopping makes DDPG learn "
+        "better (Fig. 6.2)",
+        "value": value,
+        "verdict": verdict,
+        "files": ["early_stopping.json", "fig6.2.png"],
+    }
+
+
+def _ci(s: dict, pct: bool = False) -> str:
+    if s.get("mean") is None:
+        return "n/a"
+    f = (lambda x: f"{100 * x:.1f}%") if pct else (lambda x: f"{x:.3g}")
+    if s.get("low") is None:
+        return f(s["mean"])
+    return f"{f(s['mean'])} [{f(s['low'])}, {f(s['high'])}]"
+
+
+def report(out: str, results: dict, device: dict, budget: str) -> str:
+    lines = [
+        "# nebjax reproduce",
+        "",
+        f"Device: {device['device']}; budget `{budget}`; "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
+        "Values: mean with a 95% Student-t interval over seeds in brackets.",
+        "",
+        "| item | thesis | nebjax | verdict |",
+        "|---|---|---|---|",
+    ]
+    for item in ITEMS:
+        r = results.get(item)
+        if r:
+            lines.append(f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} |")
+        else:
+            lines.append(f"| {item} | | not run | |")
+    for item in ITEMS:
+        r = results.get(item)
+        if not r:
+            continue
+        lines += ["", f"## {item}", "", r["value"] + ".", ""]
+        for name in r.get("files", []):
+            if name.endswith(".png"):
+                lines.append(f"![{name}]({item}/{name})")
+            else:
+                lines.append(f"- [{name}]({item}/{name})")
+        if isinstance(r.get("video"), str):
+            lines.append(f"Video: {r['video']}")
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "report.md.tmp"), "w") as f:
+        f.write(text)
+    os.replace(os.path.join(out, "report.md.tmp"), os.path.join(out, "report.md"))
+    return text
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="nebjax reproduce", description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--only", default="", help=f"comma-separated items of {list(ITEMS)}")
+    p.add_argument("--budget", default="full", choices=list(BUDGETS))
+    p.add_argument("--force", action="store_true", help="rerun items that have a result")
+    p.add_argument(
+        "--work",
+        default=os.path.join("runs", "reproduce"),
+        help="where the training runs and their checkpoints go (not in the report folder)",
+    )
+    args = p.parse_args(argv)
+    items = [i for i in args.only.split(",") if i] or list(ITEMS)
+    unknown = [i for i in items if i not in ITEMS]
+    if unknown:
+        p.error(f"--only: unknown items {unknown}; known: {list(ITEMS)}")
+    budget = BUDGETS[args.budget]
+    os.makedirs(args.out, exist_ok=True)
+    results = {}
+    for item in ITEMS:  # earlier results stay in the report
+        path = os.path.join(args.out, item, "result.json")
+        if os.path.exists(path):
+            results[item] = json.load(open(path))
+    device = device_info()
+    training = os.path.join(args.work, "fig4.6-4.7")
+    for item in [i for i in ITEMS if i in items]:
+        path = os.path.join(args.out, item, "result.json")
+        if os.path.exists(path) and not args.force:
+            print(f"== {item}: done before ({path}); --force reruns it", flush=True)
+            continue
+        needs_training = item in ("fig4.8", "fig4.9")
+        if needs_training and not os.path.exists(os.path.join(training, "checkpoints")):
+            p.error(f"{item} evaluates the fig4.6-4.7 run in --work {args.work}: run that first")
+        print(f"== {item}", flush=True)
+        out = os.path.join(args.out, item)
+        os.makedirs(out, exist_ok=True)
+        t0 = time.time()
+        run_dir = os.path.join(args.work, item)
+        if item == "fig4.6-4.7":
+            r = item_training(out, budget, run_dir)
+        elif item == "fig4.8":
+            r = item_tracking(out, budget, training)
+        elif item == "fig4.9":
+            r = item_obstacles(out, budget, training)
+        elif item == "fig4.10":
+            r = item_power(out, budget, run_dir)
+        elif item == "table5.2":
+            r = item_table52(out, budget, run_dir)
+        else:
+            r = item_fig62(out, budget)
+        r["seconds"] = time.time() - t0
+        r["device"] = device
+        r["budget"] = args.budget
+        write_json(path, r)
+        results[item] = r
+        report(args.out, results, device, args.budget)
+        print(f"  {item}: {r['value']} -> {r['verdict']} ({r['seconds']:.0f} s)", flush=True)
+    print(report(args.out, results, device, args.budget))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
