@@ -60,6 +60,8 @@ BUDGETS = {
         "eval_episodes": 4,
         "video": (96, 72),
         "table5.2": [
+            "--seeds",
+            "1",
             "--episodes",
             "2",
             "--grid_step",
@@ -72,7 +74,7 @@ BUDGETS = {
         + ["--log_every", "32", "--eval_every", "0", "--eval_envs", "4", *_TINY],
         "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "40", "--buffer"]
         + ["40", "--seeds", "2", "--episode_length", "10", "--eval_episodes", "1", "--tiny"]
-        + ["--only", "tank,no_tank"],
+        + ["--only", "tank"],
     },
 }
 
