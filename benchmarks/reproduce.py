@@ -281,7 +281,9 @@ def item_power(out: str, budget: dict, run_dir: str) -> dict:
     config = json.load(open(os.path.join(run_dir, "config.json")))
     seeds = config["train"]["seeds"]
     runs = 2 * seeds
-    dt = 0.1  # the reacher's control period: 2 x 0.05 s
+    import envs
+
+    dt = envs.make("reacher2d", neb=False).dt  # the control period (2 x 0.05 s)
     # Average power per episode while learning, over the last half of the logged chunks.
     late = rows[len(rows) // 2 :]
     power = np.mean(

@@ -334,14 +334,14 @@ class NEBWrapper(Wrapper):
             )
             return (nstate, potential_next, new_tank), jnp.sum(new_tank.energy_out, axis=-1)
 
-        if c.passivity == "lookahead":
+        if self._metering:  # the tank only accounts: the action goes through as given
+            (nstate, potential_next, new_tank), _ = simulate(command)
+            scale = jnp.ones(())
+        elif c.passivity == "lookahead":
             base = jnp.clip(command, self.ctrl_low, self.ctrl_high)
             scale, (nstate, potential_next, new_tank) = lookahead_passivity(
                 simulate, command, tank.energy, scale_base=base
             )
-        elif self._metering:
-            (nstate, potential_next, new_tank), _ = simulate(command)
-            scale = jnp.ones(())
         else:
             (nstate, potential_next, new_tank), _ = simulate(passivity_layer(command, tank.energy))
             scale = jnp.where(is_empty(tank.energy), 0.0, 1.0)
