@@ -22,7 +22,7 @@ import sys
 import time
 
 from benchmarks import solve
-from benchmarks.common import device_info, write_json
+from benchmarks.common import device_info, parse_only, write_json
 
 # name -> flags on top of the reacher's recipe. "recipe" is the recipe itself.
 # The recipe decays the noise over 10,000 iterations; a 2-minute run has about 3,000.
@@ -74,10 +74,7 @@ def main(argv=None) -> int:
     p.add_argument("--eval_every", type=int, default=409_600)
     p.add_argument("--extra", default="", help="flags added to every setting (smoke runs)")
     args = p.parse_args(argv)
-    names = [n for n in args.only.split(",") if n] or list(SETTINGS)
-    unknown = [n for n in names if n not in SETTINGS]
-    if unknown:
-        p.error(f"--only: unknown settings {unknown}; known: {list(SETTINGS)}")
+    names = parse_only(p, args.only, SETTINGS, "settings")
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "ablation.json")
     doc = {

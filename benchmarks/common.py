@@ -224,3 +224,13 @@ def mean_interval(values) -> dict:
         return {"n": 1, "mean": mean, "low": None, "high": None}
     half = float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
     return {"n": int(v.size), "mean": mean, "low": mean - half, "high": mean + half}
+
+
+def parse_only(parser, text: str, known, what: str = "settings") -> list[str]:
+    """The comma-separated names of an ``--only`` flag (all of ``known`` when empty); an
+    unknown name is a parser error naming the known ones."""
+    names = [n for n in text.split(",") if n] or list(known)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        parser.error(f"--only: unknown {what} {unknown}; known: {list(known)}")
+    return names

@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import device_info, mean_interval, write_json
+from benchmarks.common import device_info, mean_interval, parse_only, write_json
 
 SETTINGS: dict[str, tuple[dict, dict]] = {
     # name: (tank overrides, env overrides)
@@ -186,10 +186,7 @@ def main(argv=None) -> int:
     p.add_argument("--episode_length", type=int, default=1000)
     p.add_argument("--tiny", action="store_true", help="small networks (smoke runs)")
     args = p.parse_args(argv)
-    names = [n for n in args.only.split(",") if n] or list(SETTINGS)
-    unknown = [n for n in names if n not in SETTINGS]
-    if unknown:
-        p.error(f"--only: unknown settings {unknown}; known: {list(SETTINGS)}")
+    names = parse_only(p, args.only, SETTINGS, "settings")
     for name in ("num_envs", "total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1, got {getattr(args, name)}")

@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import device_info, mean_interval, write_json
+from benchmarks.common import device_info, mean_interval, parse_only, write_json
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -414,10 +414,7 @@ def main(argv=None) -> int:
         help="where the training runs and their checkpoints go (not in the report folder)",
     )
     args = p.parse_args(argv)
-    items = [i for i in args.only.split(",") if i] or list(ITEMS)
-    unknown = [i for i in items if i not in ITEMS]
-    if unknown:
-        p.error(f"--only: unknown items {unknown}; known: {list(ITEMS)}")
+    items = parse_only(p, args.only, ITEMS, "items")
     budget = BUDGETS[args.budget]
     os.makedirs(args.out, exist_ok=True)
     results = {}
