@@ -43,6 +43,9 @@ SETTINGS: dict[str, str] = {
     "--learner.n_step 1",
     "fast-twin": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
     "--learner.twin_critic false",
+    # Strict passivity (the tank can never be overdrawn): its effect on learning.
+    "fast+lookahead": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
+    "--tank.passivity lookahead",
     "fast@4096envs": f"--num_envs 4096 --learner.batch_size 8192 --learner.updates_per_step 4 "
     f"{_FAST} --learner.buffer_capacity 4096000",
 }
@@ -98,22 +101,27 @@ def main(argv=None) -> int:
 
 def table_row(r: dict) -> str:
     if r.get("returncode"):
-        return f"| {r['setting']} | error | - | - | - |"
+        return f"| {r['setting']} | error | - | - | - | - |"
     times = ", ".join("-" if s["seconds"] is None else f"{s['seconds']:.0f}" for s in r["per_seed"])
     med = r["median_seconds"]
     steps = r["median_env_steps"]
     return (
         f"| {r['setting']} | {r['solved_seeds']} / {r['seeds']} | "
         f"{'-' if med is None else f'{med:.0f} s'} | "
-        f"{'-' if steps is None else f'{steps / 1e6:.2f}M'} | {times} |"
+        f"{'-' if steps is None else f'{steps / 1e6:.2f}M'} | {_share(r.get('depleted_fraction'))} "
+        f"| {times} |"
     )
+
+
+def _share(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f}%"
 
 
 def table(doc: dict) -> str:
     """Markdown: setting, seeds solved within the cap, median time and env steps, per seed."""
     head = (
         f"| setting | solved within {doc['max_seconds']:.0f} s | median time | median env steps "
-        "| per seed (s) |\n|---|---:|---:|---:|---|"
+        "| training episodes depleted | per seed (s) |\n|---|---:|---:|---:|---:|---|"
     )
     return "\n".join([head, *(table_row(r) for r in doc["settings"])])
 

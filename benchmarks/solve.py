@@ -190,6 +190,8 @@ def summarize(rows, seeds, rate, num_envs, eval_every, eval_episodes) -> dict:
         ],
         "env_steps_per_second": _mean_rate(rows),
         "max_tank_level": max(_max(r["max_energy"]) for r in rows) if rows else None,
+        # Share of training episodes that ended by depletion, episode-weighted over the run.
+        "depleted_fraction": _depleted_fraction(rows),
     }
 
 
@@ -209,6 +211,21 @@ def _median_with_unsolved(per_seed, key):
         return order[mid]
     a, b = order[mid - 1], order[mid]
     return None if a is None or b is None else statistics.mean((a, b))
+
+
+def _depleted_fraction(rows):
+    pairs = [
+        (e, d)
+        for r in rows
+        if "depleted_fraction" in r and "episodes" in r
+        for e, d in zip(_as_list(r["episodes"]), _as_list(r["depleted_fraction"]), strict=True)
+    ]
+    episodes = sum(e for e, _ in pairs)
+    return sum(e * d for e, d in pairs) / episodes if episodes else None
+
+
+def _as_list(value):
+    return value if isinstance(value, list) else [value]
 
 
 def _mean_rate(rows):

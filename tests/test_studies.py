@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from benchmarks import ablation, early_stopping
+from benchmarks import ablation, early_stopping, solve
 
 
 def test_welch_interval_matches_scipy():
@@ -29,6 +29,7 @@ def test_ablation_table_counts_unsolved_seeds():
                 "solved_seeds": 2,
                 "median_seconds": 80.0,
                 "median_env_steps": 2.5e6,
+                "depleted_fraction": 0.125,
                 "per_seed": [
                     {"seconds": 70.0, "env_steps": 2e6},
                     {"seconds": None, "env_steps": None},
@@ -39,8 +40,19 @@ def test_ablation_table_counts_unsolved_seeds():
         ],
     }
     lines = ablation.table(doc).splitlines()
-    assert lines[2] == "| fast | 2 / 3 | 80 s | 2.50M | 70, -, 80 |"
+    assert lines[2] == "| fast | 2 / 3 | 80 s | 2.50M | 12.5% | 70, -, 80 |"
     assert lines[3].startswith("| broken | error")
+
+
+def test_depleted_fraction_weighs_each_chunk_and_seed_by_its_episodes():
+    rows = [
+        {"episodes": [10.0, 30.0], "depleted_fraction": [0.5, 0.0]},
+        {"episodes": [0.0, 60.0], "depleted_fraction": [0.0, 0.25]},
+        {"eval/success_rate": [0.1, 0.2]},  # an evaluation row has no training stats
+    ]
+    assert solve._depleted_fraction(rows) == pytest.approx((5 + 15) / 100)
+    assert solve._depleted_fraction([{"episodes": 4.0, "depleted_fraction": 0.5}]) == 0.5
+    assert solve._depleted_fraction([]) is None
 
 
 def test_study_settings_are_refused_before_compiling():
