@@ -137,16 +137,22 @@ def item_training(out: str, budget: dict, run_dir: str) -> dict:
     runs = config["train"]["seeds"]
     highest = max(float(np.max(r["max_energy"])) for r in rows)
     e_max = float(config["tank"].get("e_max", envs.spec("reacher2d").tank.e_max))
-    final_return = _per_run(rows[-1]["return"], runs)
-    ok = highest <= e_max
+    # Training returns of chunks in which every run finished an episode (else 0 / 1 reads 0).
+    finished = [r for r in rows if np.all(_per_run(r["episodes"], runs) > 0)]
+    first = _per_run(finished[0]["return"], runs) if finished else np.full(runs, np.nan)
+    final_return = _per_run(finished[-1]["return"], runs) if finished else np.full(runs, np.nan)
+    verdict, rise = training_verdict(highest, e_max, first, final_return)
     return {
         "thesis": "training return rises over episodes (Fig. 4.6); the tank level never "
         f"exceeds Emax = {e_max:g} J (Fig. 4.7)",
-        "value": f"highest level in any logged step of {runs} seeds: {highest:.3f} J; final "
-        f"training return {_ci(mean_interval(final_return))}",
-        "verdict": "reproduced" if ok else "differs: the level exceeded Emax",
+        "value": f"highest level in any logged step of {runs} seeds: {highest:.3f} J; training "
+        f"return from the first to the last logged chunk: {_ci(mean_interval(first))} -> "
+        f"{_ci(mean_interval(final_return))} (rise {_ci(rise)})",
+        "verdict": verdict,
         "highest_level": highest,
+        "first_return": mean_interval(first),
         "final_return": mean_interval(final_return),
+        "return_rise": rise,
         "return_curve": [float(np.mean(r["return"])) for r in rows],
         "steps": [r["step"] for r in rows],
         "train_seconds": seconds,
@@ -234,15 +240,15 @@ def item_obstacles(out: str, budget: dict, training_dir: str) -> dict:
     ]
     _plot_obstacles(os.path.join(out, "tank_with_contact.png"), energy, touched, trainer)
     a, b = mean_interval(with_contact), mean_interval(without)
-    differs = a["mean"] is not None and b["mean"] is not None and a["mean"] > b["mean"]
+    verdict, gap = obstacles_verdict(with_contact, without)
     return {
         "thesis": "pushing against an obstacle drains the tank without feeding it and the arm "
         "decouples (ISP, Fig. 4.9)",
         "value": f"episodes that empty the tank: {_ci(a, pct=True)} of those touching a box, "
-        f"{_ci(b, pct=True)} of the others ({runs} seeds, {n} episodes each, 3 boxes)",
-        "verdict": "reproduced"
-        if differs
-        else "differs: touching a box does not empty the tank more often",
+        f"{_ci(b, pct=True)} of the others; per-seed difference {_ci(gap, pct=True)} ({runs} "
+        f"seeds, {n} episodes each, 3 boxes)",
+        "verdict": verdict,
+        "difference": gap,
         "touched_share": touched.mean(axis=1).tolist(),
         "emptied_with_contact": with_contact,
         "emptied_without_contact": without,
@@ -295,13 +301,14 @@ def item_power(out: str, budget: dict, run_dir: str) -> dict:
         axis=0,
     )
     k8, k1000 = mean_interval(power[:seeds]), mean_interval(power[seeds:])
-    lower = k8["mean"] is not None and k1000["mean"] is not None and k8["mean"] < k1000["mean"]
+    verdict, gap = power_verdict(power[:seeds], power[seeds:])
     return {
         "thesis": "average power while learning: about 4 W with K = 1000, much less with K = 8 "
         "(Fig. 4.10)",
         "value": f"K = 1000: {_ci(k1000)} W; K = 8: {_ci(k8)} W ({seeds} seeds each, last half "
-        "of training)",
-        "verdict": "reproduced" if lower else "differs: K = 8 does not use less power",
+        f"of training; K = 1000 minus K = 8: {_ci(gap)} W)",
+        "verdict": verdict,
+        "difference": gap,
         "power_k8": power[:seeds].tolist(),
         "power_k1000": power[seeds:].tolist(),
         "train_seconds": seconds,
@@ -355,6 +362,47 @@ def item_fig62(out: str, budget: dict) -> dict:
         "verdict": verdict,
         "files": ["early_stopping.json", "fig6.2.png"],
     }
+
+
+def _above_zero(s: dict) -> bool:
+    """Whether a 95% interval lies above zero (never without an interval: under 2 runs)."""
+    return s.get("low") is not None and np.isfinite(s["low"]) and s["low"] > 0
+
+
+def training_verdict(highest: float, e_max: float, first, last) -> tuple[str, dict]:
+    """Fig. 4.6-4.7: the level never above Emax, and the training return's rise from the first
+    to the last chunk (per run) has a 95% interval above zero."""
+    rise = mean_interval(np.asarray(last, np.float64) - np.asarray(first, np.float64))
+    wrong = []
+    if highest > e_max:
+        wrong.append(f"the level exceeded Emax ({highest:.3f} > {e_max:g} J)")
+    if not _above_zero(rise):
+        wrong.append("the training return did not rise (95% interval of the rise not above 0)")
+    return ("reproduced" if not wrong else "differs: " + "; ".join(wrong)), rise
+
+
+def obstacles_verdict(with_contact, without) -> tuple[str, dict]:
+    """Fig. 4.9: per seed, the share of episodes that empty the tank among those touching a box
+    minus the share among the others; reproduced when its 95% interval lies above zero."""
+    gap = mean_interval(np.asarray(with_contact, np.float64) - np.asarray(without, np.float64))
+    if _above_zero(gap):
+        return "reproduced", gap
+    return "differs: touching a box does not empty the tank more often (95% interval)", gap
+
+
+def power_verdict(k8, k1000) -> tuple[str, dict]:
+    """Fig. 4.10: K = 1000's average power minus K = 8's, Welch 95% interval above zero."""
+    from benchmarks.early_stopping import welch_interval
+
+    k8, k1000 = np.asarray(k8, np.float64), np.asarray(k1000, np.float64)
+    if min(k8.size, k1000.size) < 2 or not (np.all(np.isfinite(k8)) and np.all(np.isfinite(k1000))):
+        gap = {"n": 0, "mean": None, "low": None, "high": None}
+    else:
+        w = welch_interval(k1000, k8)
+        gap = {"n": int(k8.size), "mean": w["difference"], "low": w["low"], "high": w["high"]}
+    if _above_zero(gap):
+        return "reproduced", gap
+    return "differs: K = 8 does not use less power (Welch 95% interval)", gap
 
 
 def _ci(s: dict, pct: bool = False) -> str:

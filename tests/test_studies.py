@@ -62,3 +62,19 @@ def test_study_settings_are_refused_before_compiling():
         early_stopping.main(["--out", "/tmp/x", "--num_envs", "3"])  # 10000 % 3
     with pytest.raises(SystemExit):
         ablation.main(["--out", "/tmp/x", "--only", "nope"])
+
+
+def test_reproduce_verdicts_need_a_95_interval_not_just_the_means():
+    from benchmarks import reproduce
+
+    rising, flat = ([-100, -120, -90], [-20, -30, -25]), ([-50, -40, -60], [-10, -90, -55])
+    assert reproduce.training_verdict(9.9, 10.0, *rising)[0] == "reproduced"
+    assert "exceeded Emax" in reproduce.training_verdict(10.5, 10.0, *rising)[0]
+    assert "did not rise" in reproduce.training_verdict(9.9, 10.0, *flat)[0]  # rises 40, -50, 5
+    assert reproduce.obstacles_verdict([0.9, 0.8, 0.95], [0.05, 0.1, 0.0])[0] == "reproduced"
+    # Mean above, interval not: two seeds of 0.9 - 0.0 and 0.1 - 0.05.
+    assert reproduce.obstacles_verdict([0.9, 0.1], [0.0, 0.05])[0].startswith("differs")
+    assert reproduce.obstacles_verdict([0.9, np.nan], [0.05, 0.1])[0].startswith("differs")
+    verdict, gap = reproduce.power_verdict([0.5, 0.6, 0.4], [4.0, 4.2, 3.9])
+    assert verdict == "reproduced" and gap["mean"] == pytest.approx(3.5333, abs=1e-3)
+    assert reproduce.power_verdict([0.5], [4.0])[0].startswith("differs")
