@@ -19,8 +19,10 @@ its plots, and a rerun skips an item whose ``result.json`` exists unless ``--for
 
 ``fig4.8`` and ``fig4.9`` evaluate the run that ``fig4.6-4.7`` trained. ``DIR/report.md``
 is rewritten after every item: per item the thesis's value, nebjax's with its 95% interval
-over seeds, and a verdict. ``--budget smoke`` shrinks every budget to a few hundred steps (the CPU
-test of every item's code path; its numbers mean nothing).
+over seeds, and a verdict: "reproduced" only where the 95% interval of the thesis's effect
+(a rise, a difference between settings) lies on the thesis's side of zero. ``--budget smoke``
+shrinks every budget to a few hundred steps (the CPU test of every item's code path; its
+numbers mean nothing).
 """
 
 from __future__ import annotations
