@@ -226,6 +226,20 @@ def mean_interval(values) -> dict:
     return {"n": int(v.size), "mean": mean, "low": mean - half, "high": mean + half}
 
 
+def welch_interval(a, b) -> dict:
+    """Difference of means ``mean(a) - mean(b)`` with a 95% Welch t-interval."""
+    import numpy as np
+    from scipy import stats
+
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    diff = float(a.mean() - b.mean())
+    se = float(np.sqrt(va + vb))
+    dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)) if se > 0 else 1.0
+    half = float(stats.t.ppf(0.975, dof) * se)
+    return {"difference": diff, "low": diff - half, "high": diff + half, "dof": float(dof)}
+
+
 def parse_only(parser, text: str, known, what: str = "settings") -> list[str]:
     """The comma-separated names of an ``--only`` flag (all of ``known`` when empty); an
     unknown name is a parser error naming the known ones."""

@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import device_info, mean_interval, parse_only, write_json
+from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
 
 SETTINGS: dict[str, tuple[dict, dict]] = {
     # name: (tank overrides, env overrides)
@@ -128,19 +128,6 @@ def evaluate_snapshots(trainer, snapshots, seed: int) -> dict[str, np.ndarray]:
     }
     out["depleted_rate"] = np.asarray(ev["eval/depleted_rate"]).reshape(len(snapshots), runs)
     return out
-
-
-def welch_interval(a, b) -> dict:
-    """Difference of means ``mean(a) - mean(b)`` with a 95% Welch t-interval."""
-    from scipy import stats
-
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    diff = float(a.mean() - b.mean())
-    se = float(np.sqrt(va + vb))
-    dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)) if se > 0 else 1.0
-    half = float(stats.t.ppf(0.975, dof) * se)
-    return {"difference": diff, "low": diff - half, "high": diff + half, "dof": float(dof)}
 
 
 def plot(doc: dict, path: str) -> None:

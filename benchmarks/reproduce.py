@@ -37,7 +37,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import device_info, mean_interval, parse_only, write_json
+from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -394,8 +394,6 @@ def obstacles_verdict(with_contact, without) -> tuple[str, dict]:
 
 def power_verdict(k8, k1000) -> tuple[str, dict]:
     """Fig. 4.10: K = 1000's average power minus K = 8's, Welch 95% interval above zero."""
-    from benchmarks.early_stopping import welch_interval
-
     k8, k1000 = np.asarray(k8, np.float64), np.asarray(k1000, np.float64)
     if min(k8.size, k1000.size) < 2 or not (np.all(np.isfinite(k8)) and np.all(np.isfinite(k1000))):
         gap = {"n": 0, "mean": None, "low": None, "high": None}
