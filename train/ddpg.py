@@ -230,7 +230,10 @@ class DDPG:
     ) -> tuple[AgentState, dict]:
         """One gradient step of Algorithm 1: critic, then actor, then targets (``discount``:
         see :meth:`critic_loss`)."""
-        agent, critic_loss = self.update_critic(agent, batch, discount)
-        agent, actor_loss = self.update_actor(agent, batch)
-        agent = self.soft_update(agent)
+        with jax.named_scope("critic_update"):
+            agent, critic_loss = self.update_critic(agent, batch, discount)
+        with jax.named_scope("actor_update"):
+            agent, actor_loss = self.update_actor(agent, batch)
+        with jax.named_scope("target_update"):
+            agent = self.soft_update(agent)
         return agent, {"loss/critic": critic_loss, "loss/actor": actor_loss}

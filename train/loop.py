@@ -426,11 +426,29 @@ class Trainer:
         action = jnp.where(ls.iteration < lc.warmup_steps, random, action)
         return action, noise
 
+    def update_step(
+        self, agent, buffer, key: jax.Array, sweep: jax.Array | None = None
+    ) -> tuple[Any, dict]:
+        """One gradient step: a minibatch from the replay buffer (one-step or n-step
+        transitions), then :meth:`train.ddpg.DDPG.update`."""
+        lc, ddpg = self.learner_for(sweep)
+        with jax.named_scope("replay_sample"):
+            if lc.n_step == 1:
+                batch, discount = buffer_sample(buffer, key, lc.batch_size), None
+            else:
+                batch, discount = buffer_sample_nstep(
+                    buffer, key, lc.batch_size, lc.n_step, lc.gamma, self.config.num_envs
+                )
+        return ddpg.update(agent, batch, discount)
+
     def iteration(self, ls: LoopState, _=None) -> tuple[LoopState, dict]:
         rng, k_act, k_upd = jax.random.split(ls.rng, 3)
         state = ls.env_state
-        action, noise = self.explore(ls, state.obs, k_act)
-        nstate = self.envs_for(ls.sweep)[0].step(state, action)
+        # Named scopes mark the phases in profiles (benchmarks/iteration_profile.py).
+        with jax.named_scope("explore"):
+            action, noise = self.explore(ls, state.obs, k_act)
+        with jax.named_scope("env_step"):
+            nstate = self.envs_for(ls.sweep)[0].step(state, action)
         truncated = nstate.info["truncation"]
         done = nstate.done
         terminated = done * (1.0 - truncated)
@@ -444,7 +462,8 @@ class Trainer:
             terminated=terminated,
             done=done,
         )
-        buffer = buffer_insert(ls.buffer, transition)
+        with jax.named_scope("replay_insert"):
+            buffer = buffer_insert(ls.buffer, transition)
 
         episode_return = ls.episode_return + nstate.reward
         m = nstate.metrics
@@ -465,18 +484,10 @@ class Trainer:
             buffer.size >= self.learner.batch_size
         )
 
-        lc, ddpg = self.learner_for(ls.sweep)
-
-        def update(agent, key):
-            if lc.n_step == 1:
-                return ddpg.update(agent, buffer_sample(buffer, key, lc.batch_size))
-            batch, discount = buffer_sample_nstep(
-                buffer, key, lc.batch_size, lc.n_step, lc.gamma, self.config.num_envs
-            )
-            return ddpg.update(agent, batch, discount)
-
         keys = jax.random.split(k_upd, self.learner.updates_per_step)
-        new_agent, losses = jax.lax.scan(update, ls.agent, keys)
+        new_agent, losses = jax.lax.scan(
+            lambda agent, key: self.update_step(agent, buffer, key, ls.sweep), ls.agent, keys
+        )
         agent = jax.tree.map(lambda n, o: jnp.where(learn, n, o), new_agent, ls.agent)
         stats["loss/critic"] = jnp.mean(losses["loss/critic"]) if keys.shape[0] else jnp.zeros(())
         stats["loss/actor"] = jnp.mean(losses["loss/actor"]) if keys.shape[0] else jnp.zeros(())
