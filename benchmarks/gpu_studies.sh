@@ -9,6 +9,8 @@
 #              (python -m benchmarks.throughput --env halfcheetah), OUT/cheetah/throughput.json
 #   fig6.2     Experiment 3's early-stopping study (python -m benchmarks.early_stopping),
 #              OUT/fig6.2
+#   profile    learner grad-steps/s at batch 512/4096/32768 and where an iteration's time goes
+#              (python -m benchmarks.iteration_profile), OUT/iteration-profile.json
 #   ablation   the reacher's time-to-solve under learner settings, 5 seeds each
 #              (python -m benchmarks.ablation; ABLATION_FLAGS="--only recipe,fast"), OUT/ablation
 # Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
@@ -45,6 +47,9 @@ for study in "$@"; do
       ;;
     fig6.2)
       python3 -m benchmarks.early_stopping --out "$out/fig6.2" ${FIG62_FLAGS:-}
+      ;;
+    profile)
+      python3 -m benchmarks.iteration_profile --out "$out/iteration-profile.json" ${PROFILE_FLAGS:-}
       ;;
     ablation)
       python3 -m benchmarks.ablation --out "$out/ablation" ${ABLATION_FLAGS:-}
