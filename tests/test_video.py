@@ -36,3 +36,14 @@ def test_rollout_video_shows_the_arm_the_target_and_the_tank(tmp_path):
     assert summary["max_energy"] <= 10.0
     with open(path, "rb") as f:
         assert b"ftyp" in f.read(64)  # an MP4 container
+
+
+def test_the_gl_backend_is_egl_only_where_libegl_exists(monkeypatch):
+    import ctypes.util
+
+    import train
+
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    assert train.default_gl() == "disable"  # egl would make `import mujoco` fail
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: f"lib{name}.so.1")
+    assert train.default_gl() == "egl"
