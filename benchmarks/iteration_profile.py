@@ -20,7 +20,9 @@ Two measurements of the reacher's DDPG loop (its recipe unless flags say otherwi
 
 Writes one JSON with the device named, and keeps the trace (``--trace_dir``, viewable in
 Perfetto or TensorBoard). On a CPU ops of one iteration can run on several threads at once,
-so the op time summed can differ from the chunk's wall-clock; both are reported.
+so the op time summed can differ from the chunk's wall-clock; both are reported, with their
+ratio (``attributed_over_wall``). On a GPU the program runs without XLA's command buffers
+(CUDA graphs), whose kernels the trace would not attribute (``--keep_command_buffers``).
 """
 
 from __future__ import annotations
@@ -192,6 +194,8 @@ def iteration_breakdown(trainer, trace_dir: str) -> dict:
         "ops_counted": found["ops_counted"],
         "phase_seconds": found["seconds"],
         "phase_share": {k: v / total for k, v in found["seconds"].items()} if total else {},
+        # Op time over wall time: far below 1 on a GPU means the trace missed kernels.
+        "attributed_over_wall": total / wall,
         "trace_dir": trace_dir,
     }
 
@@ -207,7 +211,18 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--trace_dir", default="/tmp/nebjax-iteration-trace")
     p.add_argument("--learner", default="", help="learner overrides, e.g. updates_per_step=4")
+    p.add_argument(
+        "--keep_command_buffers",
+        action="store_true",
+        help="leave XLA's GPU command buffers on (their kernels are then not in the trace)",
+    )
     args = p.parse_args(argv)
+    if not args.keep_command_buffers:
+        # On a GPU XLA replays loop bodies as CUDA graphs, whose kernels a trace does not
+        # attribute to HLO ops (an H100 trace attributed 10% of a chunk's time). Set before JAX
+        # starts its backend; the CPU ignores the flag.
+        flags = os.environ.get("XLA_FLAGS", "")
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_enable_command_buffer=".strip()
     try:
         batches = [int(b) for b in args.batch_sizes.split(",") if b]
         overrides = {}
@@ -244,6 +259,11 @@ def main(argv=None) -> int:
     )
     for k, v in sorted(b["phase_share"].items(), key=lambda kv: -kv[1]):
         print(f"  {k:14s} {100 * v:5.1f}%")
+    if b["attributed_over_wall"] < 0.5:
+        print(
+            f"warning: the trace's ops cover {100 * b['attributed_over_wall']:.0f}% of the "
+            "chunk's wall-clock; the shares above describe only those ops"
+        )
     write_json(args.out, result)
     return 0
 

@@ -14,11 +14,18 @@ from nebjax.tank import TankConfig
 from train import cli
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
-from train.recipes import RECIPES, fit_intervals
+from train.recipes import (
+    CPU_RECIPES,
+    RECIPE_DEVICES,
+    RECIPES,
+    default_recipe_device,
+    fit_intervals,
+    recipe,
+)
 
 
 def test_train_help_lists_every_flag_with_default_and_description(capsys):
-    assert cli.main(["train", "--help"]) == 0
+    assert cli.main(["train", "--recipe", "accelerator", "--help"]) == 0
     text = capsys.readouterr().out
     spec = envs.spec("reacher2d")
     groups = [("", TrainConfig), ("learner.", LearnerConfig), ("env.", spec.task_config)]
@@ -36,6 +43,47 @@ def test_train_help_lists_every_flag_with_default_and_description(capsys):
     # Defaults are the env's: the recipe's learner values and the experiment's tank preset.
     assert "--num_envs 1024 (recipe)" in text and "--learner.actor_lr 0.0001 (recipe)" in text
     assert "--tank.e0 7.0 " in text and "--env.num_obstacles 0 " in text
+
+
+def test_recipe_has_a_cpu_form_chosen_by_the_device(capsys, monkeypatch):
+    gpu, cpu = recipe("reacher2d", "accelerator"), recipe("reacher2d", "cpu")
+    for group in ("train", "learner"):
+        form = CPU_RECIPES["reacher2d"][group]
+        assert {k: cpu[group][k] for k in form} == form
+        assert {k: v for k, v in cpu[group].items() if k not in form} == {
+            k: v for k, v in gpu[group].items() if k not in form
+        }
+    assert recipe("arm1d_push", "cpu") == recipe("arm1d_push")  # no CPU form: the same
+    for device in RECIPE_DEVICES:  # each form is a valid run as it stands
+        r = recipe("reacher2d", device)
+        tc = TrainConfig(env="reacher2d", **r["train"])
+        LearnerConfig(**r["learner"])
+        iterations = tc.total_steps // tc.num_envs
+        assert 0 < r["learner"]["noise_decay_steps"] <= iterations
+        assert r["learner"]["buffer_capacity"] % tc.num_envs == 0
+    assert cli.main(["train", "--recipe", "cpu", "--help"]) == 0
+    assert "--num_envs 32 (recipe)" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="--recipe must be auto, accelerator or cpu"):
+        cli.main(["train", "--recipe", "gpu", "--help"])
+    with pytest.raises(ValueError, match="recipe device"):
+        recipe("reacher2d", "tpu")
+
+
+def test_default_recipe_device_follows_jax_platforms_then_installed_plugins(monkeypatch):
+    import importlib.metadata
+
+    from train import recipes
+
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    assert default_recipe_device() == "cpu"
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda,cpu")
+    assert default_recipe_device() == "accelerator"
+    monkeypatch.delenv("JAX_PLATFORMS")
+    monkeypatch.setattr(recipes, "_has_module", lambda name: False)
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [])
+    assert default_recipe_device() == "cpu"
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: ["xla_cuda12"])
+    assert default_recipe_device() == "accelerator"
 
 
 def test_fit_intervals_adapts_only_what_the_user_did_not_set():

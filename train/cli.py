@@ -28,7 +28,13 @@ from nebjax.tank import TankConfig
 from train import PROCESS_START
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
-from train.recipes import fit_intervals, recipe
+from train.recipes import (
+    CPU_RECIPES,
+    RECIPE_DEVICES,
+    default_recipe_device,
+    fit_intervals,
+    recipe,
+)
 from train.result import SolveTracker
 
 # What `nebjax train` writes into a run directory (a fresh run over an old one removes these).
@@ -227,10 +233,11 @@ def _help_group(title: str, prefix: str, cls, defaults: dict, marks: dict | None
     return "\n".join(lines)
 
 
-def train_help(env_name: str) -> str:
-    """``nebjax train --help``: every flag with its default for this env and a description."""
+def train_help(env_name: str, device: str = "accelerator") -> str:
+    """``nebjax train --help``: every flag with its default for this env (its recipe for
+    ``device``) and a description."""
     spec = envs.spec(env_name)
-    r = recipe(env_name)
+    r = recipe(env_name, device)
     marks = lambda d: {k: " (recipe)" for k in d}
     run_defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     run_defaults.update(r["train"], env=env_name)
@@ -242,8 +249,9 @@ def train_help(env_name: str) -> str:
     parts = [
         "usage: nebjax train [--env NAME] [--out DIR | --resume DIR] [--FLAG VALUE ...]",
         "",
-        f"Train DDPG on an NEB env. Defaults below are those of --env {env_name} (its recipe "
-        "where marked); `nebjax train --env NAME --help` shows another env's. Values are "
+        f"Train DDPG on an NEB env. Defaults below are those of --env {env_name} (its "
+        f"{device} recipe where marked); `nebjax train --env NAME --help` shows another "
+        "env's. Values are "
         "given as --flag value or --flag=value; every value is checked before anything "
         "compiles. Intervals you do not set shrink to fit a shorter run.",
         "",
@@ -253,6 +261,8 @@ def train_help(env_name: str) -> str:
         f"  {'--resume DIR':<44s}continue the run in DIR (flags given replace its config)",
         f"  {'--overwrite':<44s}replace the run already in --out DIR",
         f"  {'--devices N':<44s}use only the first N devices",
+        f"  {'--recipe auto|accelerator|cpu':<44s}the recipe's form (auto: {device}, for the "
+        "device JAX will use)",
         f"  {'--quiet':<44s}no progress bar",
         "",
         _help_group("run", "", TrainConfig, run_defaults, marks(r["train"])),
@@ -325,9 +335,12 @@ def _atomic_json(path: str, value) -> None:
     os.replace(path + ".tmp", path)
 
 
-def resolve_train_flags(rest: list[str], saved: dict | None) -> tuple[dict, ...]:
-    """The run's train, learner, tank and env settings: recipe (or the resumed run's config)
-    under the user's flags, intervals fitted to the run. Returns them and the fit's notes."""
+def resolve_train_flags(
+    rest: list[str], saved: dict | None, device: str = "accelerator"
+) -> tuple[dict, ...]:
+    """The run's train, learner, tank and env settings: recipe for ``device`` (or the resumed
+    run's config) under the user's flags, intervals fitted to the run. Returns them and the
+    fit's notes."""
     pairs = _pairs(rest)
     given = dict((f[2:].replace("-", "_"), v) for f, v in pairs)
     env_name = given.get("env", saved["train"]["env"] if saved else "reacher2d")
@@ -343,7 +356,7 @@ def resolve_train_flags(rest: list[str], saved: dict | None) -> tuple[dict, ...]
         tank = {**saved["tank"], **tank}
         env = {**saved["env"], **env}
     else:
-        r = recipe(env_name)
+        r = recipe(env_name, device)
         explicit = set(train)
         defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
         train = {**defaults, **r["train"], **train, "env": env_name}
@@ -352,22 +365,39 @@ def resolve_train_flags(rest: list[str], saved: dict | None) -> tuple[dict, ...]
     return train, _tuples(learner), tank, env, notes
 
 
+def _recipe_device(choice: str) -> str:
+    """``--recipe``: ``auto`` is the device JAX will use (:func:`default_recipe_device`)."""
+    if choice == "auto":
+        return default_recipe_device()
+    if choice not in RECIPE_DEVICES:
+        raise SystemExit(
+            f"nebjax: error: --recipe must be auto, {' or '.join(RECIPE_DEVICES)}, got {choice!r}"
+        )
+    return choice
+
+
 def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     saved = _load_config(args.resume, "--resume ") if args.resume else None
     if args.help:
         env_name = dict(_pairs(rest)).get("--env", saved["train"]["env"] if saved else None)
-        print(train_help(env_name or "reacher2d"))
+        print(train_help(env_name or "reacher2d", _recipe_device(args.recipe)))
         return 0
-    train, learner, tank, env, notes = resolve_train_flags(rest, saved)
+    device = _recipe_device(args.recipe)
+    train, learner, tank, env, notes = resolve_train_flags(rest, saved, device)
     tc, lc = build_configs(train, learner, tank, env)
     run_dir = _prepare_run_dir(args)
     if notes:
         print(f"nebjax: fitted to this run's {tc.total_steps} steps: {'; '.join(notes)}")
+    has_cpu_form = tc.env in CPU_RECIPES
+    if not saved and has_cpu_form:
+        other = "accelerator" if device == "cpu" else "cpu"
+        print(f"nebjax: {tc.env}'s {device} recipe (--recipe {other} for the other form)")
     record = {
         "train": dataclasses.asdict(tc),
         "learner": dataclasses.asdict(lc),
         "tank": tank,
         "env": env,
+        "recipe": saved.get("recipe") if saved else device,
     }
     _atomic_json(os.path.join(run_dir, "config.json"), record)
 
@@ -393,6 +423,12 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         trainer = Trainer(tc, lc, tank=tank or None, env_overrides=env, mesh=mesh)
     except ValueError as e:
         raise SystemExit(f"nebjax: error: {e}") from None
+    runs_on = "cpu" if jax.default_backend() == "cpu" else "accelerator"
+    if not saved and has_cpu_form and args.recipe == "auto" and runs_on != device:
+        print(
+            f"nebjax: warning: the {device} recipe was chosen but JAX runs on "
+            f"{jax.default_backend()}; pass --recipe {runs_on} for the recipe of this device"
+        )
     state = trainer.init_runs()
     start_chunk = 0
     if args.resume and checkpoint.latest_step(run_dir) is not None:
@@ -587,6 +623,7 @@ def main(argv: list[str] | None = None) -> int:
     p_train.add_argument("--overwrite", action="store_true")
     p_train.add_argument("--devices", type=int, default=None)
     p_train.add_argument("--quiet", action="store_true")
+    p_train.add_argument("--recipe", default="auto")
     p_eval = sub.add_parser("eval", help="roll out a trained policy in inference mode")
     p_eval.add_argument("run_dir")
     p_eval.add_argument("--episodes", type=int, default=1000)

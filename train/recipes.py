@@ -5,9 +5,15 @@ reacher's recipe, ``--learner.actor_lr 3e-4`` replaces one of its values. Its lo
 and checkpoint intervals are defaults like any other, so when a run is shorter than they are
 (``--num_envs 8 --total_steps 2000``) they shrink to fit it (:func:`fit_intervals`); only
 values the user set can contradict each other.
+
+A recipe has an accelerator form and, for some tasks, CPU values that replace part of it
+(:data:`CPU_RECIPES`): ``nebjax train`` takes the one for the device JAX will use
+(:func:`default_recipe_device`), or the one ``--recipe accelerator|cpu`` names.
 """
 
 from __future__ import annotations
+
+import os
 
 # The reacher's recipe is Table 4.2 with changes measured on an H100
 # (benchmarks/results/reacher2d-train-h100*): at 1024 envs and 16 updates per step, actor lr
@@ -63,10 +69,78 @@ RECIPES: dict[str, dict[str, dict]] = {
 }
 
 
-def recipe(env: str) -> dict[str, dict]:
-    """The env's recipe, ``{"train": {...}, "learner": {...}}`` (empty dicts if it has none)."""
+# Where JAX runs on a CPU, these replace some of a recipe's values (``recipe(env, "cpu")``).
+# The reacher's accelerator recipe spends its time on 1024 envs and 16 x 512 gradient steps
+# of 512-256-128 / 400-300 networks; on a 2-core CPU that is 0.5 s an iteration
+# (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
+# The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
+# 128 per iteration (half an update per env step), 128-128 networks, twin critics and
+# 3-step returns (measured: benchmarks/results/reacher2d-train-cpu-2core-recipe/).
+CPU_RECIPES: dict[str, dict[str, dict]] = {
+    "reacher2d": {
+        "train": {
+            "num_envs": 32,
+            "total_steps": 1_536_000,
+            "log_every": 16_000,
+            "eval_every": 96_000,
+            "eval_envs": 200,
+            "checkpoint_every": 384_000,
+        },
+        "learner": {
+            "actor_lr": 3e-4,
+            "critic_lr": 3e-4,
+            "batch_size": 128,
+            "updates_per_step": 16,
+            "actor_hidden": (128, 128),
+            "critic_hidden": (128, 128),
+            "twin_critic": True,
+            "n_step": 3,
+            "noise_decay_steps": 30_000,
+            "buffer_capacity": 1_024_000,
+        },
+    },
+}
+
+RECIPE_DEVICES = ("accelerator", "cpu")
+
+
+def recipe(env: str, device: str = "accelerator") -> dict[str, dict]:
+    """The env's recipe, ``{"train": {...}, "learner": {...}}`` (empty dicts if it has none),
+    for an ``"accelerator"`` (GPU, TPU) or with its ``"cpu"`` values (:data:`CPU_RECIPES`)."""
+    if device not in RECIPE_DEVICES:
+        raise ValueError(f"recipe device must be one of {RECIPE_DEVICES}, got {device!r}")
     r = RECIPES.get(env, {})
-    return {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
+    out = {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
+    if device == "cpu":
+        for group, values in CPU_RECIPES.get(env, {}).items():
+            out[group].update(values)
+    return out
+
+
+def default_recipe_device() -> str:
+    """``"cpu"`` where JAX will run on a CPU, else ``"accelerator"``, found without starting
+    JAX (so that flag errors still come first): ``JAX_PLATFORMS``' first entry where it is
+    set, else whether an accelerator plugin (``jax_plugins`` entry point, e.g.
+    ``jax-cuda12-plugin``) is installed. ``nebjax train`` warns when JAX then runs elsewhere."""
+    import importlib.metadata
+
+    platforms = os.environ.get("JAX_PLATFORMS", "").strip()
+    if platforms:
+        return "cpu" if platforms.split(",")[0].strip().lower() == "cpu" else "accelerator"
+    try:
+        plugins = list(importlib.metadata.entry_points(group="jax_plugins"))
+    except Exception:  # a broken install's metadata: look for the namespace package alone
+        plugins = []
+    return "accelerator" if plugins or _has_module("jax_plugins") else "cpu"
+
+
+def _has_module(name: str) -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def _largest_divisor_at_most(n: int, limit: int) -> int:
