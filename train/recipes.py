@@ -75,7 +75,8 @@ RECIPES: dict[str, dict[str, dict]] = {
 # (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
 # The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
 # 128 per iteration (half an update per env step), 128-128 networks, twin critics and
-# 3-step returns (measured: benchmarks/results/reacher2d-train-cpu-2core-recipe/).
+# 3-step returns. Measured on a 2-core CPU: 4% success after 1.536M steps and 1668 s, short of
+# the rule (benchmarks/results/reacher2d-train-cpu-2core-recipe/).
 CPU_RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
