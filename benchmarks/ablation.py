@@ -33,6 +33,8 @@ _FAST = (
 )
 SETTINGS: dict[str, str] = {
     "recipe": "",
+    # LayerNorm alone: on the 2-core CPU it sped up the CPU recipe's learning several-fold.
+    "layer_norm": "--learner.layer_norm true",
     # Fewer, larger gradient steps: the update count per second is latency-bound.
     "batch4096x4": "--learner.batch_size 4096 --learner.updates_per_step 4",
     # The candidates of fast parallel off-policy learners, together.
