@@ -75,8 +75,12 @@ RECIPES: dict[str, dict[str, dict]] = {
 # (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
 # The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
 # 128 per iteration (half an update per env step), 128-128 networks, twin critics and
-# 3-step returns. Measured on a 2-core CPU: 4% success after 1.536M steps and 1668 s, short of
-# the rule (benchmarks/results/reacher2d-train-cpu-2core-recipe/).
+# 3-step returns, LayerNorm in both networks and learning rates of 1e-3. Measured on a 2-core
+# CPU, one seed each: without LayerNorm (lr 3e-4) 2.5% success in the first 15 minutes
+# (benchmarks/results/reacher2d-train-cpu-2core-recipe/); LayerNorm alone 39.5% at 863 s;
+# LayerNorm with lr 1e-3 70.5% (seed 0, 864k steps, 917 s) and 74.5% (seed 1, 884 s), still
+# short of the rule's 90% (benchmarks/results/reacher2d-train-cpu-2core-layernorm*). With 16
+# or 64 envs instead of 32 it learned far more slowly per second.
 CPU_RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
@@ -88,12 +92,13 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
             "checkpoint_every": 384_000,
         },
         "learner": {
-            "actor_lr": 3e-4,
-            "critic_lr": 3e-4,
+            "actor_lr": 1e-3,
+            "critic_lr": 1e-3,
             "batch_size": 128,
             "updates_per_step": 16,
             "actor_hidden": (128, 128),
             "critic_hidden": (128, 128),
+            "layer_norm": True,
             "twin_critic": True,
             "n_step": 3,
             "noise_decay_steps": 30_000,
