@@ -33,7 +33,8 @@ _FAST = (
 )
 SETTINGS: dict[str, str] = {
     "recipe": "",
-    # LayerNorm alone: on the 2-core CPU it sped up the CPU recipe's learning several-fold.
+    # LayerNorm alone: on the 2-core CPU the CPU form reached 39.5% success in 15 min with it, 2.5%
+    # without (one seed each).
     "layer_norm": "--learner.layer_norm true",
     # Fewer, larger gradient steps: the update count per second is latency-bound.
     "batch4096x4": "--learner.batch_size 4096 --learner.updates_per_step 4",
