@@ -75,13 +75,9 @@ RECIPES: dict[str, dict[str, dict]] = {
 # (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
 # The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
 # 128 per iteration (half an update per env step), 128-128 networks, twin critics and
-# 3-step returns, LayerNorm in both networks and learning rates of 1e-3. Measured on a 2-core
-# CPU, one seed per run: without LayerNorm (lr 3e-4) 2.5% success in the first 15 minutes
-# (benchmarks/results/reacher2d-train-cpu-2core-recipe/); LayerNorm alone 39.5% at 863 s;
-# LayerNorm with lr 1e-3 70.5% (seed 0, 864k steps, 917 s), 74.5% (seed 1, 884 s) and 22.5%
-# (seed 2, 768k steps, 920 s), short of the rule's 90%
-# (benchmarks/results/reacher2d-train-cpu-2core-layernorm*). With 16
-# or 64 envs instead of 32 it learned far more slowly per second.
+# 3-step returns, LayerNorm in both networks and learning rates of 1e-3. On a 2-core CPU it
+# reached 22.5-74.5% success in 15 minutes over three seeds (median 70.5%), short of the
+# rule's 90%; README's table gives every run (benchmarks/results/reacher2d-train-cpu-2core-*).
 CPU_RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
