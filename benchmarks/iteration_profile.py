@@ -1,6 +1,7 @@
 """Where a training iteration's time goes, and the learner's own throughput.
 
-Two measurements of the reacher's DDPG loop (its recipe unless flags say otherwise):
+Two measurements of the reacher's DDPG loop (its recipe, ``--recipe`` form, unless flags say
+otherwise):
 
 1. **Learner throughput.** For each minibatch size, a jitted scan of ``--updates`` gradient
    steps (minibatch from a full replay buffer, critic, actor and target updates:
@@ -40,6 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks.common import device_info, median_time, write_json
+from train.recipes import RECIPE_DEVICES
 
 # Named scopes of one iteration, innermost first where they nest.
 PHASES = (
@@ -116,7 +118,7 @@ def load_trace(trace_dir: str) -> list[dict]:
     return data["traceEvents"] if isinstance(data, dict) else data
 
 
-def make_trainer(env: str, num_envs: int, iterations: int, **learner):
+def make_trainer(env: str, num_envs: int, iterations: int, device: str = "accelerator", **learner):
     from train.ddpg import LearnerConfig
     from train.loop import TrainConfig, Trainer
     from train.recipes import recipe
@@ -130,7 +132,7 @@ def make_trainer(env: str, num_envs: int, iterations: int, **learner):
         eval_every=0,
         checkpoint_every=0,
     )
-    lc = {**recipe(env)["learner"], "warmup_steps": 0, **learner}
+    lc = {**recipe(env, device)["learner"], "warmup_steps": 0, **learner}
     lc["buffer_capacity"] = max(lc.get("buffer_capacity", 1_000_000) // num_envs, 2) * num_envs
     return Trainer(tc, LearnerConfig(**lc))
 
@@ -212,6 +214,12 @@ def main(argv=None) -> int:
     p.add_argument("--trace_dir", default="/tmp/nebjax-iteration-trace")
     p.add_argument("--learner", default="", help="learner overrides, e.g. updates_per_step=4")
     p.add_argument(
+        "--recipe",
+        default="accelerator",
+        choices=RECIPE_DEVICES,
+        help="which form of the env's recipe the learner takes (train/recipes.py)",
+    )
+    p.add_argument(
         "--keep_command_buffers",
         action="store_true",
         help="leave XLA's GPU command buffers on (their kernels are then not in the trace)",
@@ -236,10 +244,11 @@ def main(argv=None) -> int:
     for name in ("num_envs", "iterations", "updates", "repeats"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1")
-    trainer = make_trainer(args.env, args.num_envs, args.iterations, **overrides)
+    trainer = make_trainer(args.env, args.num_envs, args.iterations, args.recipe, **overrides)
     result = {
         "device": device_info(),
         "env": args.env,
+        "recipe": args.recipe,
         "command": " ".join(["python -m benchmarks.iteration_profile", *(argv or sys.argv[1:])]),
         "learner": [],
     }
