@@ -69,6 +69,24 @@ def test_recipe_has_a_cpu_form_chosen_by_the_device(capsys, monkeypatch):
         recipe("reacher2d", "tpu")
 
 
+def test_cpu_cores_keeps_one_core_with_the_cpu_recipe_only(monkeypatch, tmp_path):
+    assert cli._cpu_cores("auto", "cpu") == 1
+    assert cli._cpu_cores("auto", "accelerator") is None
+    assert cli._cpu_cores("all", "cpu") is None and cli._cpu_cores("3", "accelerator") == 3
+    for bad in ("0", "-1", "two"):
+        with pytest.raises(SystemExit, match="--cpu_cores must be auto, all or a positive"):
+            cli.main(["train", "--cpu_cores", bad, "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()  # refused before the run folder is made
+    kept = []
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {5, 2, 7}, raising=False)
+    monkeypatch.setattr(
+        os, "sched_setaffinity", lambda pid, cores: kept.append(cores), raising=False
+    )
+    assert cli._limit_cpu_cores(2) == "2,5" and kept == [[2, 5]]
+    assert cli._limit_cpu_cores(3) is None and cli._limit_cpu_cores(None) is None
+    assert len(kept) == 1  # keeping every allowed core changes nothing
+
+
 def test_default_recipe_device_follows_jax_platforms_then_installed_plugins(monkeypatch):
     import importlib.metadata
 

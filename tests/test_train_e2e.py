@@ -22,6 +22,7 @@ from train.tensorboard import read_scalars
 
 def test_cli_smoke_writes_every_output(tmp_path):
     out = tmp_path / "run"
+    cores = os.sched_getaffinity(0)  # the CPU recipe runs on one core (--cpu_cores auto) ...
     rc = main(
         [
             "train",
@@ -53,6 +54,7 @@ def test_cli_smoke_writes_every_output(tmp_path):
         ]
     )
     assert rc == 0
+    assert os.sched_getaffinity(0) == cores  # ... and gives the caller its cores back
     for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
         assert (out / name).exists(), name
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]

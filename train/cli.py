@@ -263,6 +263,8 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
         f"  {'--devices N':<44s}use only the first N devices",
         f"  {'--recipe auto|accelerator|cpu':<44s}the recipe's form (auto: {device}, for the "
         "device JAX will use)",
+        f"  {'--cpu_cores auto|all|N':<44s}CPU cores the process may use (auto: 1 with the "
+        "cpu recipe, else all; see README)",
         f"  {'--quiet':<44s}no progress bar",
         "",
         _help_group("run", "", TrainConfig, run_defaults, marks(r["train"])),
@@ -376,6 +378,36 @@ def _recipe_device(choice: str) -> str:
     return choice
 
 
+def _cpu_cores(choice: str, device: str) -> int | None:
+    """``--cpu_cores``: how many CPU cores to keep (None: leave the affinity as it is).
+
+    ``auto`` keeps one with the ``cpu`` recipe: its small programs run XLA's many tiny ops one
+    after another, and spreading their threads over two cores made the reacher's CPU form 1.3x
+    slower on a 2-core CPU than keeping them on one (README, "The recipe adapts")."""
+    if choice == "auto":
+        return 1 if device == "cpu" else None
+    if choice == "all":
+        return None
+    if not choice.isdigit() or int(choice) < 1:
+        raise SystemExit(
+            f"nebjax: error: --cpu_cores must be auto, all or a positive integer, got {choice!r}"
+        )
+    return int(choice)
+
+
+def _limit_cpu_cores(n: int | None) -> str | None:
+    """Restrict this process (and the threads it starts later, JAX's among them) to the first
+    ``n`` cores it may run on; returns the cores kept, or None where nothing changed."""
+    if n is None or not hasattr(os, "sched_setaffinity"):
+        return None
+    allowed = sorted(os.sched_getaffinity(0))
+    if n >= len(allowed):
+        return None
+    keep = allowed[:n]
+    os.sched_setaffinity(0, keep)
+    return ",".join(map(str, keep))
+
+
 def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     saved = _load_config(args.resume, "--resume ") if args.resume else None
     if args.help:
@@ -383,6 +415,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         print(train_help(env_name or "reacher2d", _recipe_device(args.recipe)))
         return 0
     device = _recipe_device(args.recipe)
+    cores = _cpu_cores(args.cpu_cores, device)
     train, learner, tank, env, notes = resolve_train_flags(rest, saved, device)
     tc, lc = build_configs(train, learner, tank, env)
     run_dir = _prepare_run_dir(args)
@@ -400,7 +433,19 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         "recipe": saved.get("recipe") if saved else device,
     }
     _atomic_json(os.path.join(run_dir, "config.json"), record)
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    kept = _limit_cpu_cores(cores)  # before JAX starts its threads
+    if kept is not None:
+        print(f"nebjax: using CPU cores {kept} of this machine (--cpu_cores all for every core)")
+    try:
+        return _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
+    finally:  # a caller in the same process (a notebook, a test) gets its cores back
+        if kept is not None:
+            os.sched_setaffinity(0, before)
 
+
+def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form) -> int:
+    """``nebjax train`` once its flags are checked and the run folder holds its config."""
     import jax  # deferred: argument errors come before JAX starts
     from tqdm import tqdm
 
@@ -624,6 +669,7 @@ def main(argv: list[str] | None = None) -> int:
     p_train.add_argument("--devices", type=int, default=None)
     p_train.add_argument("--quiet", action="store_true")
     p_train.add_argument("--recipe", default="auto")
+    p_train.add_argument("--cpu_cores", default="auto")
     p_eval = sub.add_parser("eval", help="roll out a trained policy in inference mode")
     p_eval.add_argument("run_dir")
     p_eval.add_argument("--episodes", type=int, default=1000)
