@@ -75,9 +75,10 @@ RECIPES: dict[str, dict[str, dict]] = {
 # (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
 # The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
 # 128 per iteration (half an update per env step), 128-128 networks, twin critics and
-# 3-step returns, LayerNorm in both networks and learning rates of 1e-3. On a 2-core CPU it
-# reached 22.5-74.5% success in 15 minutes over three seeds (median 70.5%), short of the
-# rule's 90%; README's table gives every run (benchmarks/results/reacher2d-train-cpu-2core-*).
+# 3-step returns, LayerNorm in both networks, learning rates of 1e-3 and gamma 0.97 (with
+# 0.99 no seed of three reached 90% in 15 minutes). README's table gives every run
+# (benchmarks/results/reacher2d-train-cpu-2core-*); ``nebjax train`` also keeps the CPU form
+# on one core (``--cpu_cores``).
 CPU_RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
@@ -91,6 +92,7 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
         "learner": {
             "actor_lr": 1e-3,
             "critic_lr": 1e-3,
+            "gamma": 0.97,
             "batch_size": 128,
             "updates_per_step": 16,
             "actor_hidden": (128, 128),
