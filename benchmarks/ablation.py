@@ -42,6 +42,10 @@ SETTINGS: dict[str, str] = {
     "fast": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST}",
     "fast+layer_norm": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
     "--learner.layer_norm true",
+    # What solved the CPU form (train/recipes.py): LayerNorm, learning rates 1e-3, gamma 0.97.
+    "fast+ln+gamma0.97": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
+    "--learner.layer_norm true --learner.gamma 0.97 --learner.actor_lr 1e-3 "
+    "--learner.critic_lr 1e-3",
     "fast-n_step": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
     "--learner.n_step 1",
     "fast-twin": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
