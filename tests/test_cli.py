@@ -70,9 +70,9 @@ def test_recipe_has_a_cpu_form_chosen_by_the_device(capsys, monkeypatch):
 
 
 def test_cpu_cores_keeps_one_core_with_the_cpu_recipe_only(monkeypatch, tmp_path):
-    assert cli._cpu_cores("auto", "cpu") == 1
-    assert cli._cpu_cores("auto", "accelerator") is None
-    assert cli._cpu_cores("all", "cpu") is None and cli._cpu_cores("3", "accelerator") == 3
+    assert cli._cpu_cores("auto", True) == 1  # a task's CPU recipe form
+    assert cli._cpu_cores("auto", False) is None
+    assert cli._cpu_cores("all", True) is None and cli._cpu_cores("3", False) == 3
     for bad in ("0", "-1", "two"):
         with pytest.raises(SystemExit, match="--cpu_cores must be auto, all or a positive"):
             cli.main(["train", "--cpu_cores", bad, "--out", str(tmp_path / "r")])

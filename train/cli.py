@@ -263,8 +263,8 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
         f"  {'--devices N':<44s}use only the first N devices",
         f"  {'--recipe auto|accelerator|cpu':<44s}the recipe's form (auto: {device}, for the "
         "device JAX will use)",
-        f"  {'--cpu_cores auto|all|N':<44s}CPU cores the process may use (auto: 1 with the "
-        "cpu recipe, else all; see README)",
+        f"  {'--cpu_cores auto|all|N':<44s}CPU cores the process may use (auto: 1 with a "
+        "task's cpu recipe form, else all; see README)",
         f"  {'--quiet':<44s}no progress bar",
         "",
         _help_group("run", "", TrainConfig, run_defaults, marks(r["train"])),
@@ -378,14 +378,15 @@ def _recipe_device(choice: str) -> str:
     return choice
 
 
-def _cpu_cores(choice: str, device: str) -> int | None:
+def _cpu_cores(choice: str, cpu_form: bool) -> int | None:
     """``--cpu_cores``: how many CPU cores to keep (None: leave the affinity as it is).
 
-    ``auto`` keeps one with the ``cpu`` recipe: its small programs run XLA's many tiny ops one
-    after another, and spreading their threads over two cores made the reacher's CPU form 1.3x
-    slower on a 2-core CPU than keeping them on one (README, "The recipe adapts")."""
+    ``auto`` keeps one where the run takes a task's CPU recipe form (``cpu_form``): its small
+    programs run XLA's many tiny ops one after another, and spreading their threads over two
+    cores made the reacher's CPU form about 1.2x slower on a 2-core CPU than keeping them on
+    one (README, "The recipe adapts")."""
     if choice == "auto":
-        return 1 if device == "cpu" else None
+        return 1 if cpu_form else None
     if choice == "all":
         return None
     if not choice.isdigit() or int(choice) < 1:
@@ -415,7 +416,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         print(train_help(env_name or "reacher2d", _recipe_device(args.recipe)))
         return 0
     device = _recipe_device(args.recipe)
-    cores = _cpu_cores(args.cpu_cores, device)
+    _cpu_cores(args.cpu_cores, False)  # a bad value is named before anything else
     train, learner, tank, env, notes = resolve_train_flags(rest, saved, device)
     tc, lc = build_configs(train, learner, tank, env)
     run_dir = _prepare_run_dir(args)
@@ -433,10 +434,11 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         "recipe": saved.get("recipe") if saved else device,
     }
     _atomic_json(os.path.join(run_dir, "config.json"), record)
+    cores = _cpu_cores(args.cpu_cores, has_cpu_form and record["recipe"] == "cpu")
     before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     kept = _limit_cpu_cores(cores)  # before JAX starts its threads
     if kept is not None:
-        print(f"nebjax: using CPU cores {kept} of this machine (--cpu_cores all for every core)")
+        print(f"nebjax: running on CPU core(s) {kept} (--cpu_cores all for every core)")
     try:
         return _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
     finally:  # a caller in the same process (a notebook, a test) gets its cores back
