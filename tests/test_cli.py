@@ -82,9 +82,17 @@ def test_cpu_cores_keeps_one_core_with_the_cpu_recipe_only(monkeypatch, tmp_path
     monkeypatch.setattr(
         os, "sched_setaffinity", lambda pid, cores: kept.append(cores), raising=False
     )
-    assert cli._limit_cpu_cores(2) == "2,5" and kept == [[2, 5]]
+    monkeypatch.setattr(cli, "_current_cpu", lambda: 5)  # from the core it runs on, onwards
+    assert cli._limit_cpu_cores(1) == "5" and cli._limit_cpu_cores(2) == "5,7"
     assert cli._limit_cpu_cores(3) is None and cli._limit_cpu_cores(None) is None
-    assert len(kept) == 1  # keeping every allowed core changes nothing
+    monkeypatch.setattr(cli, "_current_cpu", lambda: None)  # not known: the first ones
+    assert cli._limit_cpu_cores(2) == "2,5"
+    assert kept == [[5], [5, 7], [2, 5]]  # keeping every allowed core changes nothing
+
+
+def test_current_cpu_reads_a_core_this_process_may_run_on():
+    now = cli._current_cpu()
+    assert now is None or now in os.sched_getaffinity(0)
 
 
 def test_default_recipe_device_follows_jax_platforms_then_installed_plugins(monkeypatch):

@@ -396,15 +396,28 @@ def _cpu_cores(choice: str, cpu_form: bool) -> int | None:
     return int(choice)
 
 
+def _current_cpu() -> int | None:
+    """The core this process is running on now (``/proc/self/stat``), or None."""
+    try:
+        with open("/proc/self/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[36])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def _limit_cpu_cores(n: int | None) -> str | None:
-    """Restrict this process (and the threads it starts later, JAX's among them) to the first
-    ``n`` cores it may run on; returns the cores kept, or None where nothing changed."""
+    """Restrict this process (and the threads it starts later, JAX's among them) to ``n`` of
+    the cores it may run on, starting from the one it runs on now (the scheduler's choice, so
+    two runs started side by side tend to keep different cores), then the next ones in order;
+    returns the cores kept, or None where nothing changed."""
     if n is None or not hasattr(os, "sched_setaffinity"):
         return None
     allowed = sorted(os.sched_getaffinity(0))
     if n >= len(allowed):
         return None
-    keep = allowed[:n]
+    now = _current_cpu()
+    start = allowed.index(now) if now in allowed else 0
+    keep = sorted((allowed[start:] + allowed[:start])[:n])
     os.sched_setaffinity(0, keep)
     return ",".join(map(str, keep))
 
