@@ -217,7 +217,8 @@ def main(argv=None) -> int:
         "--recipe",
         default="accelerator",
         choices=RECIPE_DEVICES,
-        help="which form of the env's recipe the learner takes (train/recipes.py)",
+        help="which form of the env's recipe gives the learner values (train/recipes.py); "
+        "--num_envs stays this flag's",
     )
     p.add_argument(
         "--keep_command_buffers",
