@@ -90,6 +90,25 @@ def test_cpu_cores_keeps_one_core_with_the_cpu_recipe_only(monkeypatch, tmp_path
     assert kept == [[5], [5, 7], [2, 5]]  # keeping every allowed core changes nothing
 
 
+def test_cpu_cores_kept_gives_the_cores_back_even_when_the_run_fails(monkeypatch):
+    affinity = {0, 1, 2, 3}
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(affinity), raising=False)
+
+    def set_affinity(pid, cores):
+        affinity.clear()
+        affinity.update(cores)
+
+    monkeypatch.setattr(os, "sched_setaffinity", set_affinity, raising=False)
+    monkeypatch.setattr(cli, "_current_cpu", lambda: 2)
+    with pytest.raises(RuntimeError):
+        with cli._cpu_cores_kept(1) as kept:
+            assert kept == "2" and affinity == {2}
+            raise RuntimeError("the run failed")
+    assert affinity == {0, 1, 2, 3}
+    with cli._cpu_cores_kept(None) as kept:  # --cpu_cores all: nothing changes
+        assert kept is None and affinity == {0, 1, 2, 3}
+
+
 def test_current_cpu_reads_a_core_this_process_may_run_on():
     now = cli._current_cpu()
     assert now is None or now in os.sched_getaffinity(0)

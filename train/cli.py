@@ -9,6 +9,7 @@ Flags parse straight into the config dataclasses: ``--num_envs`` etc. into
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import inspect
@@ -422,6 +423,20 @@ def _limit_cpu_cores(n: int | None) -> str | None:
     return ",".join(map(str, keep))
 
 
+@contextlib.contextmanager
+def _cpu_cores_kept(n: int | None):
+    """:func:`_limit_cpu_cores` for the ``with`` block, which gets the cores kept (or None);
+    afterwards the process runs on the cores it had, so a caller in the same process (a
+    notebook, a test) gets them back."""
+    before = os.sched_getaffinity(0) if n is not None and hasattr(os, "sched_getaffinity") else None
+    kept = _limit_cpu_cores(n)
+    try:
+        yield kept
+    finally:
+        if kept is not None:
+            os.sched_setaffinity(0, before)
+
+
 def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     saved = _load_config(args.resume, "--resume ") if args.resume else None
     if args.help:
@@ -448,15 +463,10 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     }
     _atomic_json(os.path.join(run_dir, "config.json"), record)
     cores = _cpu_cores(args.cpu_cores, has_cpu_form and record["recipe"] == "cpu")
-    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    kept = _limit_cpu_cores(cores)  # before JAX starts its threads
-    if kept is not None:
-        print(f"nebjax: running on CPU core(s) {kept} (--cpu_cores all for every core)")
-    try:
-        return _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
-    finally:  # a caller in the same process (a notebook, a test) gets its cores back
+    with _cpu_cores_kept(cores) as kept:  # before JAX starts its threads
         if kept is not None:
-            os.sched_setaffinity(0, before)
+            print(f"nebjax: running on CPU core(s) {kept} (--cpu_cores all for every core)")
+        return _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
 
 
 def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form) -> int:
