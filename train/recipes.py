@@ -76,7 +76,7 @@ RECIPES: dict[str, dict[str, dict]] = {
 # The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
 # 128 per iteration (half an update per env step), 128-128 networks, twin critics and
 # 3-step returns, LayerNorm in both networks, learning rates of 1e-3 and gamma 0.97. On a
-# 2-core CPU 3 of 5 seeds reached 90% eval success within 15 minutes (with gamma 0.99 none of
+# 2-core CPU 5 of 10 seeds reached 90% eval success within 15 minutes (with gamma 0.99 none of
 # three did). README's table gives every run
 # (benchmarks/results/reacher2d-train-cpu-2core-*); ``nebjax train`` also keeps the CPU form
 # on one core (``--cpu_cores``).
