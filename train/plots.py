@@ -55,18 +55,11 @@ def rollout_plot(
     sweep: float | None = None,
 ) -> None:
     """One inference episode: tank level, energy used so far and target distance vs time."""
-    import jax
+    from train.episode import inference_episode
 
-    env = trainer.envs_for(sweep)[1]  # a swept run: its own value of the tank field
-    length = length or trainer.episode_length
-    state = env.reset(jax.random.PRNGKey(seed))
-    step = jax.jit(lambda s: env.step(s, trainer.ddpg.act(actor_params, s.obs)))
-    level, used, dist = [], [], []
-    for _ in range(length):
-        state = step(state)
-        level.append(float(state.info["tank"].energy))
-        used.append(float(state.info["tank"].total_energy_out))
-        dist.append(float(state.metrics.get("distance", np.nan)))
+    records, env = inference_episode(trainer, actor_params, seed, length, sweep)
+    level, used, dist = records["energy"], records["total_energy_out"], records["distance"]
+    length = len(level)
     t = np.arange(1, length + 1) * env.dt
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(t, level, label="tank level E (J)")

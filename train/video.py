@@ -44,38 +44,21 @@ def _gl() -> str:
 
 
 def rollout(trainer, actor_params, seed: int = 0, length: int | None = None, sweep=None):
-    """One inference episode: per step the MJX state's positions, the task's markers and the
-    tank level. Returns ``(steps, env)``."""
-    import jax
+    """One inference episode (:func:`train.episode.inference_episode`, one jitted program):
+    per step the MJX state's positions, the task's markers and the tank level. Returns
+    ``(frames, env)``, a frame a dict of the step's records."""
+    from train.episode import inference_episode
 
-    env = trainer.envs_for(sweep)[1]
-    length = length or trainer.episode_length
-    task = env.unwrapped
-    markers = getattr(task, "render_markers", lambda state: [])
-
-    @jax.jit
-    def step(state):
-        state = env.step(state, trainer.ddpg.act(actor_params, state.obs))
-        return state, _frame_data(state, markers)
-
-    state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
-    frames = []
-    for _ in range(length):
-        state, data = step(state)
-        frames.append(jax.device_get(data))
-    return frames, env
+    records, env = inference_episode(trainer, actor_params, seed, length, sweep)
+    steps = len(records["energy"])
+    return [{k: _at(v, t) for k, v in records.items()} for t in range(steps)], env
 
 
-def _frame_data(state, markers):
-    d = state.pipeline_state
-    return {
-        "qpos": d.qpos,
-        "qvel": d.qvel,
-        "mocap_pos": d.mocap_pos,
-        "energy": state.info["tank"].energy,
-        "decoupled": state.metrics["tank/decoupled"],
-        "markers": markers(state),
-    }
+def _at(value, t: int):
+    """Step ``t`` of a record; the markers stay a list of ``(pos, radius, rgba)``."""
+    if isinstance(value, list | tuple):
+        return [tuple(np.asarray(x)[t] for x in marker) for marker in value]
+    return value[t]
 
 
 def _camera(model):
