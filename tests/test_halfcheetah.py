@@ -77,7 +77,8 @@ def test_parity_with_gymnasium_halfcheetah_v5_in_mujoco_c():
     (qpos0, qvel0), states, contacts, _ = _gym_trajectory(3, actions)
     assert contacts > 0  # the feet reach the floor: contacts are part of the comparison
     task = HalfCheetah()
-    data = task.pipeline_init(jnp.asarray(qpos0, jnp.float32), jnp.asarray(qvel0, jnp.float32))
+    init = jax.jit(task.pipeline_init)
+    data = init(jnp.asarray(qpos0, jnp.float32), jnp.asarray(qvel0, jnp.float32))
     step = jax.jit(task.pipeline_step)
     for a, (qpos, qvel) in zip(actions, states, strict=True):
         data = step(data, jnp.asarray(a, jnp.float32))

@@ -29,7 +29,8 @@ def test_parity_with_mujoco_c():
     d.qpos[:] = rng.uniform(-0.1, 0.1, 2)
     d.qvel[:] = rng.uniform(-0.005, 0.005, 2)
     mujoco.mj_forward(m, d)
-    data = env.pipeline_init(jnp.asarray(d.qpos, jnp.float32), jnp.asarray(d.qvel, jnp.float32))
+    init = jax.jit(env.pipeline_init)  # MJX op by op compiles hundreds of small programs
+    data = init(jnp.asarray(d.qpos, jnp.float32), jnp.asarray(d.qvel, jnp.float32))
     step = jax.jit(env.pipeline_step)
     moved = 0.0
     for _ in range(PARITY_STEPS):
@@ -240,7 +241,7 @@ def test_learning_mode_terminates_with_penalty_and_inference_stops():
 
 def test_observation_layout_names_each_slot():
     env = envs.make("reacher2d")
-    state = jax.jit(env.step)(env.reset(jax.random.PRNGKey(1)), jnp.array([0.7, -0.9]))
+    state = jax.jit(env.step)(jax.jit(env.reset)(jax.random.PRNGKey(1)), jnp.array([0.7, -0.9]))
     obs, data, tank = np.asarray(state.obs), state.pipeline_state, state.info["tank"]
     q, qd = np.asarray(data.qpos), np.asarray(data.qvel)
     ee = np.asarray(data.geom_xpos[env.unwrapped.mj_model.geom("fingertip").id, :2])
@@ -269,8 +270,8 @@ def test_observation_layout_names_each_slot():
 
 def test_target_moves_on_a_circle_with_the_drawn_omega():
     env = envs.make("reacher2d")
-    s0 = env.reset(jax.random.PRNGKey(5))
-    step = jax.jit(env.step)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    s0 = reset(jax.random.PRNGKey(5))
     s = s0
     for _ in range(10):
         s = step(s, jnp.zeros(2))
@@ -280,7 +281,8 @@ def test_target_moves_on_a_circle_with_the_drawn_omega():
     a1 = np.arctan2(s.info["target"][1], s.info["target"][0])
     dphi = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi
     assert dphi == pytest.approx(float(s0.info["target_omega"]) * 1.0, abs=1e-4)
-    omegas = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 512)).info["target_omega"]
+    keys = jax.random.split(jax.random.PRNGKey(0), 512)
+    omegas = jax.jit(jax.vmap(env.reset))(keys).info["target_omega"]
     assert -1 <= float(omegas.min()) < -0.9 and 0.9 < float(omegas.max()) <= 1
 
 
@@ -304,10 +306,12 @@ def test_jit_vmap_consistency_and_one_compile():
     for _ in range(3):
         nbatch = vstep(nbatch, actions)
     assert traces == {"reset": 1, "step": 1}
+    # Each vmapped env against the same env alone (jitted: MJX op by op is a compile per op).
+    one_reset, one_step = jax.jit(env.reset), jax.jit(env.step)
     for i in (0, 3):
-        single = env.reset(keys[i])
+        single = one_reset(keys[i])
         np.testing.assert_allclose(batch.obs[i], single.obs, rtol=1e-6, atol=1e-6)
-        one = env.step(single, actions[i])
+        one = one_step(single, actions[i])
         np.testing.assert_allclose(vstep(batch, actions).obs[i], one.obs, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(
             vstep(batch, actions).info["tank"].energy[i], one.info["tank"].energy, rtol=1e-5
