@@ -11,9 +11,7 @@ import os
 import jax
 
 _CACHE = os.path.abspath(
-    os.environ.get(
-        "NEBJAX_TEST_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")
-    )
+    os.environ.get("NEBJAX_TEST_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
 )
 _SETTINGS = {
     "jax_compilation_cache_dir": _CACHE,
