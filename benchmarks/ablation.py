@@ -58,6 +58,11 @@ SETTINGS: dict[str, str] = {
 }
 
 
+def _folder(name: str) -> str:
+    """A setting's name as a portable folder name: ``fast+ln`` -> ``fast_ln``."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
 def run_setting(name: str, flags: str, out: str, seeds: int, max_seconds: float, eval_every: int):
     run = solve.start(
         out,
@@ -66,7 +71,7 @@ def run_setting(name: str, flags: str, out: str, seeds: int, max_seconds: float,
         eval_every=eval_every,
         max_seconds=max_seconds,
         extra=tuple(flags.split()),
-        prefix=f"{name}-",
+        prefix=f"{_folder(name)}-",
         solved_seeds=0,  # all seeds: "N of N solved within the cap" is a target
     )
     result = solve.finish(run)
