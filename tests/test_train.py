@@ -266,6 +266,8 @@ def test_resume_equals_uninterrupted_bitwise(tmp_path):
     fn = again.chunk_fn()
     for _ in range(2):
         resumed, _ = fn(resumed)
+    fn(again.init_runs())  # a fresh state and a restored one call the same program
+    assert fn._cache_size() == 1
     for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(resumed), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 

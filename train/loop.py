@@ -369,9 +369,14 @@ class Trainer:
     def shard(self, state: LoopState) -> LoopState:
         """Place each part of the state by its role: the envs (their states, exploration noise
         and returns) and the replay buffer's transitions are split along the mesh's ``data``
-        axis; parameters, optimiser states, keys and counters are replicated."""
+        axis; parameters, optimiser states, keys and counters are replicated.
+
+        Without a mesh the state is committed to the default device, as the arrays of a
+        restored checkpoint are: a fresh and a resumed run then call one program (an
+        uncommitted and a committed argument lower to two programs, so a resumed run used to
+        compile its chunk again and miss the compilation cache)."""
         if self.mesh is None:
-            return state
+            return jax.device_put(state, jax.devices()[0])
         axis = 1 if self.config.runs > 1 else 0  # a leading run axis is never split
 
         def split(x):
