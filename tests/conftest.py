@@ -21,3 +21,29 @@ _SETTINGS = {
 for _name, _value in _SETTINGS.items():
     jax.config.update(_name, _value)
     os.environ[_name.upper()] = str(_value)
+
+# The test files from the longest to the shortest (seconds of one worker on the 2-core CPU,
+# with an empty compilation cache): train 1215, reacher 1112, train_e2e 1060, reproduce 783,
+# bench 477, then the env files at 250-310 each. ``scripts/test.sh`` hands files to its two
+# workers in this order (``--dist loadfile --no-loadscope-reorder``), so a long file never
+# starts last and runs alone while the other worker idles; xdist's own order (most tests
+# first) started the one-test reproduce file last. Files not listed follow in their order.
+_LONGEST_FIRST = (
+    "test_train.py",
+    "test_reacher.py",
+    "test_train_e2e.py",
+    "test_reproduce.py",
+    "test_bench.py",
+    "test_lookahead.py",
+    "test_halfcheetah.py",
+    "test_hrl.py",
+    "test_affordance.py",
+    "test_arm1d.py",
+    "test_teacher.py",
+    "test_rules.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file
