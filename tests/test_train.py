@@ -272,6 +272,32 @@ def test_resume_equals_uninterrupted_bitwise(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.parametrize("runs", [dict(), dict(sweep="k=5,30")])
+def test_programs_compiled_in_the_background_equal_the_jitted_ones(runs, tmp_path):
+    """``nebjax train`` compiles its three programs from the state's shapes and placements
+    in background threads (``Trainer.compile_programs``): the states, stats and evaluations
+    they give are bitwise those of ``init_runs``/``chunk_fn``/``evaluate_fn``, and a state
+    restored from a checkpoint fits the compiled chunk."""
+    learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
+    trainer = Trainer(_tiny(16, eval_envs=2, **runs), learner)
+    key = jax.random.PRNGKey(7)
+    programs = trainer.compile_programs(key)
+    a, b = programs.init(), trainer.init_runs()
+    checkpoint.save(str(tmp_path), 0, a)
+    _, restored = checkpoint.restore(str(tmp_path), trainer.init_runs())
+    a, stats_a = programs.chunk(a)
+    b, stats_b = trainer.chunk_fn()(b)
+    restored, _ = programs.chunk(restored)
+    ev_a = programs.evaluate(a.agent.actor, programs.eval_keys, a.sweep)
+    keys = key if trainer.config.runs == 1 else jax.random.split(key, trainer.config.runs)
+    ev_b = trainer.evaluate_fn()(b.agent.actor, keys, b.sweep)
+    for x, y, z in zip(*map(jax.tree.leaves, (a, b, restored)), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(z))
+    for x, y in zip(*map(jax.tree.leaves, ((stats_a, ev_a), (stats_b, ev_b))), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_interrupted_checkpoint_write_is_not_loaded(tmp_path):
     trainer = Trainer(_tiny(8), LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL))
     state = trainer.init_runs()

@@ -121,6 +121,14 @@ assert b.buffer.data.obs.sharding.spec[0] == "data"
 assert float(sb["max_energy"]) <= 10.0
 for x, y in zip(jax.tree.leaves(a.agent), jax.tree.leaves(b.agent)):
     np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-5)
+# The background-compiled programs of `nebjax train` place and compute as the jitted ones.
+programs = four.compile_programs(jax.random.PRNGKey(0))
+c, sc = programs.chunk(programs.init())
+for x, y in zip(jax.tree.leaves((b, sb)), jax.tree.leaves((c, sc))):
+    assert x.sharding == y.sharding
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+ev = programs.evaluate(c.agent.actor, programs.eval_keys, c.sweep)
+assert np.isfinite(float(ev["eval/return"]))
 # Placement by role, not by shape: with 256 envs and 256-wide layers, weights whose leading
 # size is 256 stay replicated; every env and buffer leaf is split.
 c = TrainConfig(num_envs=256, total_steps=256, log_every=256, eval_every=0, checkpoint_every=0)

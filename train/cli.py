@@ -499,14 +499,14 @@ def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
             f"nebjax: warning: the {device} recipe was chosen but JAX runs on "
             f"{jax.default_backend()}; pass --recipe {runs_on} for the recipe of this device"
         )
-    state = trainer.init_runs()
+    # Compiled in background threads, the evaluation beside the chunk (Trainer.compile_programs).
+    programs = trainer.compile_programs(jax.random.PRNGKey(tc.seed + 10_000))
+    state = programs.init()
     start_chunk = 0
     if args.resume and checkpoint.latest_step(run_dir) is not None:
         step, state = checkpoint.restore(run_dir, state)
         start_chunk = step // tc.log_every
-    chunk = trainer.chunk_fn()
-    evaluate = trainer.evaluate_fn()
-    eval_key = jax.random.PRNGKey(tc.seed + 10_000)
+    chunk, evaluate = programs.chunk, programs.evaluate
     bar = tqdm(
         total=tc.total_steps,
         initial=start_chunk * tc.log_every,
@@ -535,13 +535,7 @@ def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
             env_steps_per_second=tc.log_every * tc.runs / dt,
         )
         if tc.eval_every and steps % tc.eval_every == 0:
-            ev = jax.device_get(
-                evaluate(
-                    state.agent.actor,
-                    eval_key if tc.runs == 1 else jax.random.split(eval_key, tc.runs),
-                    state.sweep,
-                )
-            )
+            ev = jax.device_get(evaluate(state.agent.actor, programs.eval_keys, state.sweep))
             row.update(
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )

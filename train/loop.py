@@ -218,6 +218,29 @@ def make_env(config: TrainConfig, tank: dict | None = None, **overrides):
     return AutoResetWrapper(VmapWrapper(EpisodeWrapper(env, length, 1))), env, length
 
 
+@dataclasses.dataclass(frozen=True)
+class Programs:
+    """A run's compiled programs (:meth:`Trainer.compile_programs`): ``init()`` returns the
+    placed first state, ``chunk(state)`` and ``evaluate(actor, eval_keys, sweep)`` run one
+    chunk and one evaluation."""
+
+    init: Any
+    chunk: Any
+    evaluate: Any
+    eval_keys: jax.Array
+
+
+class _Compiling:
+    """A program still compiling in a background thread: a call waits for it, then runs it
+    (a failed compile raises its error here)."""
+
+    def __init__(self, future):
+        self._future = future
+
+    def __call__(self, *args):
+        return self._future.result()(*args)
+
+
 class Trainer:
     """Builds the pure functions of one training run; holds no mutable state."""
 
@@ -348,58 +371,112 @@ class Trainer:
             sweep=sweep,
         )
 
+    def _init_program(self) -> tuple[Any, tuple]:
+        """The jitted initialiser of every run and its arguments (see :meth:`init_runs`)."""
+        c = self.config
+        sweep = self.run_sweep_values()
+        if c.runs == 1:
+            value = None if sweep is None else jnp.asarray(sweep[0])
+            return jax.jit(self.init), (jax.random.PRNGKey(c.seed), value)
+        seeds = c.seed + np.arange(c.runs) % c.seeds
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+        value = None if sweep is None else jnp.asarray(sweep)
+        return jax.jit(jax.vmap(self.init)), (keys, value)
+
     def init_runs(self) -> LoopState:
         """One state per run, stacked on a leading axis when there are several; sharded.
 
         Run ``r`` starts from ``PRNGKey(seed + r % seeds)``: with a sweep, every value gets
         the same seeds, so a value's run equals a plain run with that value and seed.
         """
-        c = self.config
-        sweep = self.run_sweep_values()
-        if c.runs == 1:
-            value = None if sweep is None else jnp.asarray(sweep[0])
-            state = jax.jit(self.init)(jax.random.PRNGKey(c.seed), value)
-        else:
-            seeds = c.seed + np.arange(c.runs) % c.seeds
-            keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-            value = None if sweep is None else jnp.asarray(sweep)
-            state = jax.jit(jax.vmap(self.init))(keys, value)
-        return self.shard(state)
+        fn, args = self._init_program()
+        return self.shard(fn(*args))
 
-    def shard(self, state: LoopState) -> LoopState:
-        """Place each part of the state by its role: the envs (their states, exploration noise
-        and returns) and the replay buffer's transitions are split along the mesh's ``data``
-        axis; parameters, optimiser states, keys and counters are replicated.
-
-        Without a mesh the state is committed to the default device, as the arrays of a
-        restored checkpoint are: a fresh and a resumed run then call one program (an
-        uncommitted and a committed argument lower to two programs, so a resumed run used to
-        compile its chunk again and miss the compilation cache)."""
+    def shardings(self, state: LoopState) -> LoopState:
+        """Where each part of a state (arrays or shapes) lives: the envs (their states,
+        exploration noise and returns) and the replay buffer's transitions are split along
+        the mesh's ``data`` axis; parameters, optimiser states, keys and counters are
+        replicated. Without a mesh everything is on the default device."""
         if self.mesh is None:
-            return jax.device_put(state, jax.devices()[0])
+            device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+            return jax.tree.map(lambda _: device, state)
         axis = 1 if self.config.runs > 1 else 0  # a leading run axis is never split
+        replicated = NamedSharding(self.mesh, PartitionSpec())
 
         def split(x):
-            spec = [None] * jnp.ndim(x)
+            spec = [None] * len(x.shape)
             spec[axis] = "data"
-            return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec(*spec)))
+            return NamedSharding(self.mesh, PartitionSpec(*spec))
 
         def replicate(x):
-            return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec()))
+            return replicated
 
         return state.replace(
             agent=jax.tree.map(replicate, state.agent),
             env_state=jax.tree.map(split, state.env_state),
             buffer=state.buffer.replace(
                 data=jax.tree.map(split, state.buffer.data),
-                position=replicate(state.buffer.position),
-                size=replicate(state.buffer.size),
+                position=replicated,
+                size=replicated,
             ),
             noise=split(state.noise),
             episode_return=split(state.episode_return),
-            rng=replicate(state.rng),
-            iteration=replicate(state.iteration),
-            sweep=None if state.sweep is None else replicate(state.sweep),
+            rng=replicated,
+            iteration=replicated,
+            sweep=None if state.sweep is None else replicated,
+        )
+
+    def shard(self, state: LoopState) -> LoopState:
+        """Place a state as :meth:`shardings` says.
+
+        Without a mesh the state is committed to the default device, as the arrays of a
+        restored checkpoint are: a fresh and a resumed run then call one program (an
+        uncommitted and a committed argument lower to two programs, so a resumed run used to
+        compile its chunk again and miss the compilation cache)."""
+        return jax.device_put(state, self.shardings(state))
+
+    def eval_keys(self, key: jax.Array) -> jax.Array:
+        """The evaluation program's key argument: ``key``, split once per run when there are
+        several, placed with the parameters (replicated on a mesh)."""
+        keys = key if self.config.runs == 1 else jax.random.split(key, self.config.runs)
+        place = jax.devices()[0] if self.mesh is None else NamedSharding(self.mesh, PartitionSpec())
+        return jax.device_put(keys, place)
+
+    def compile_programs(self, eval_key: jax.Array) -> Programs:
+        """The run's three programs (initialiser, chunk, evaluation), each compiled in a
+        background thread as soon as it is traced.
+
+        Tracing holds Python's lock, so the three are traced one after another here; XLA's
+        compilation does not, so the initialiser compiles while the chunk and the evaluation
+        are traced, and the evaluation compiles beside the chunk. The chunk and the
+        evaluation are traced from the shapes and placements of the state (no state needs
+        to exist), so a run's first chunk waits for the slowest compile, not for their sum.
+        Each returned program blocks on first call until its compile is done.
+        """
+        import concurrent.futures
+
+        pool = concurrent.futures.ThreadPoolExecutor(3, thread_name_prefix="nebjax-compile")
+        init_fn, init_args = self._init_program()
+        init = init_fn.trace(*init_args)
+        init_done = pool.submit(lambda: init.lower().compile())
+        shapes = init.out_info
+        places = self.shardings(shapes)
+        state = jax.tree.map(
+            lambda s, p: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=p, weak_type=s.weak_type),
+            shapes,
+            places,
+        )
+        chunk = self.chunk_fn().trace(state)
+        chunk_done = pool.submit(lambda: chunk.lower().compile())
+        keys = self.eval_keys(eval_key)
+        evaluate = self.evaluate_fn().trace(state.agent.actor, keys, state.sweep)
+        eval_done = pool.submit(lambda: evaluate.lower().compile())
+        pool.shutdown(wait=False)
+        return Programs(
+            init=lambda: self.shard(init_done.result()(*init_args)),
+            chunk=_Compiling(chunk_done),
+            evaluate=_Compiling(eval_done),
+            eval_keys=keys,
         )
 
     # ---- one iteration -----------------------------------------------------------------
