@@ -22,7 +22,10 @@ DEFAULT = ["--env", "reacher2d", "--total_steps", "1228800", "--eval_every", "0"
 
 
 def _run(out: str, flags: list[str]) -> dict:
-    cmd = [sys.executable, "-m", "train.cli", "train", "--out", out, "--quiet", *flags]
+    # Each run compiles its own programs (and autotunes them): a cached program would hide
+    # a difference between compilations.
+    cmd = [sys.executable, "-m", "train.cli", "train", "--out", out, "--quiet"]
+    cmd += ["--compile_cache", "off", *flags]
     subprocess.run(cmd, check=True)
     rows = [json.loads(line) for line in open(os.path.join(out, "metrics.jsonl"))]
     later = rows[1:] or rows

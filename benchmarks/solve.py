@@ -75,6 +75,8 @@ def start(
         "--out",
         run_dir,
         "--quiet",
+        "--compile_cache",  # every program compiled: the time to solve of a first run
+        "off",
         *extra,
     ]
     log = tempfile.TemporaryFile("w+")

@@ -90,6 +90,30 @@ def test_cpu_cores_keeps_one_core_with_the_cpu_recipe_only(monkeypatch, tmp_path
     assert kept == [[5], [5, 7], [2, 5]]  # keeping every allowed core changes nothing
 
 
+def test_compile_cache_keeps_jax_s_folder_else_the_user_cache_and_refuses_a_file(
+    monkeypatch, tmp_path
+):
+    import jax
+
+    assert cli._compile_cache("off") is None
+    assert cli._compile_cache(str(tmp_path / "c")) == str(tmp_path / "c")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/somewhere")
+    assert cli._compile_cache("auto") == "/somewhere"  # JAX's own setting wins
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    given = jax.config.jax_compilation_cache_dir  # the test run's own cache
+    assert cli._compile_cache("auto") == given
+    jax.config.update("jax_compilation_cache_dir", None)
+    try:
+        assert cli._compile_cache("auto") == str(tmp_path / "xdg" / "nebjax" / "jax")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", given)
+    (tmp_path / "f").write_text("")
+    with pytest.raises(SystemExit, match="--compile_cache .* is a file, not a folder"):
+        cli.main(["train", "--compile_cache", str(tmp_path / "f"), "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()  # refused before the run folder is made
+
+
 def test_cpu_cores_kept_gives_the_cores_back_even_when_the_run_fails(monkeypatch):
     affinity = {0, 1, 2, 3}
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(affinity), raising=False)

@@ -266,6 +266,8 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
         "device JAX will use)",
         f"  {'--cpu_cores auto|all|N':<44s}CPU cores the process may use (auto: 1 with a "
         "task's cpu recipe form, else all; see README)",
+        f"  {'--compile_cache auto|off|DIR':<44s}JAX's persistent compilation cache (auto: "
+        "JAX's own folder if set, else ~/.cache/nebjax/jax; off: compile every program)",
         f"  {'--quiet':<44s}no progress bar",
         "",
         _help_group("run", "", TrainConfig, run_defaults, marks(r["train"])),
@@ -397,6 +399,39 @@ def _cpu_cores(choice: str, cpu_form: bool) -> int | None:
     return int(choice)
 
 
+def _compile_cache(choice: str) -> str | None:
+    """``--compile_cache``: the folder of JAX's persistent compilation cache, or None (off).
+
+    ``auto`` keeps a folder JAX was already given (``JAX_COMPILATION_CACHE_DIR`` or
+    ``jax.config``), else ``$XDG_CACHE_HOME/nebjax/jax`` (``~/.cache/nebjax/jax``): a second
+    run of one configuration loads its programs instead of compiling them. ``off``: no cache,
+    every program compiled (what the time-to-solve benchmarks measure)."""
+    if choice == "off":
+        return None
+    if choice == "auto":
+        jax = sys.modules.get("jax")  # not imported here: JAX starts after --cpu_cores
+        given = os.environ.get("JAX_COMPILATION_CACHE_DIR") or (
+            jax.config.jax_compilation_cache_dir if jax else None
+        )
+        if given:
+            return given
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        return os.path.join(base, "nebjax", "jax")
+    if os.path.exists(choice) and not os.path.isdir(choice):
+        raise SystemExit(f"nebjax: error: --compile_cache {choice!r} is a file, not a folder")
+    return choice
+
+
+def _use_compile_cache(folder: str | None) -> None:
+    import jax
+
+    if folder is None:
+        jax.config.update("jax_enable_compilation_cache", False)
+    else:
+        jax.config.update("jax_enable_compilation_cache", True)
+        jax.config.update("jax_compilation_cache_dir", folder)
+
+
 def _current_cpu() -> int | None:
     """The core this process is running on now (``/proc/self/stat``), or None."""
     try:
@@ -445,6 +480,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         return 0
     device = _recipe_device(args.recipe)
     _cpu_cores(args.cpu_cores, False)  # a bad value is named before anything else
+    cache = _compile_cache(args.compile_cache)
     train, learner, tank, env, notes = resolve_train_flags(rest, saved, device)
     tc, lc = build_configs(train, learner, tank, env)
     run_dir = _prepare_run_dir(args)
@@ -466,6 +502,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
     with _cpu_cores_kept(cores) as kept:  # before JAX starts its threads
         if kept is not None:
             print(f"nebjax: running on CPU core(s) {kept} (--cpu_cores all for every core)")
+        _use_compile_cache(cache)
         return _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
 
 
@@ -689,6 +726,7 @@ def main(argv: list[str] | None = None) -> int:
     p_train.add_argument("--quiet", action="store_true")
     p_train.add_argument("--recipe", default="auto")
     p_train.add_argument("--cpu_cores", default="auto")
+    p_train.add_argument("--compile_cache", default="auto")
     p_eval = sub.add_parser("eval", help="roll out a trained policy in inference mode")
     p_eval.add_argument("run_dir")
     p_eval.add_argument("--episodes", type=int, default=1000)
