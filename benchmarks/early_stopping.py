@@ -26,6 +26,11 @@ policy as for hundreds)::
 
     python -m benchmarks.early_stopping --out benchmarks/results/halfcheetah-fig6.2-h100
 
+The env count per run must not decide the outcome: ``--num_envs 100,10`` runs every setting
+at each count (keys ``tank``, ``tank@10envs``, ...) and reports the final difference at each
+count and whether all give the same outcome (interval above 0, below 0, or including 0), for
+example on a smaller budget (``--total_steps 50000 --buffer 5000 --eval_every 5000``).
+
 Writes ``early_stopping.json`` (per setting, step and seed the distance and gym return;
 per setting and step the mean and 95% t-interval over seeds; the final difference of
 ``tank`` against ``no_tank`` with its Welch interval; device, wall-clock) and
@@ -51,14 +56,14 @@ SETTINGS: dict[str, tuple[dict, dict]] = {
 }
 
 
-def trainer_for(setting: str, args):
+def trainer_for(setting: str, args, num_envs: int):
     from train.ddpg import LearnerConfig
     from train.loop import TrainConfig, Trainer
 
     tank, env = SETTINGS[setting]
     config = TrainConfig(
         env=args.env,
-        num_envs=args.num_envs,
+        num_envs=num_envs,
         total_steps=args.total_steps,
         seed=args.seed,
         seeds=args.seeds,
@@ -70,20 +75,20 @@ def trainer_for(setting: str, args):
     )
     learner = LearnerConfig(
         batch_size=256,
-        updates_per_step=args.num_envs,  # one gradient step per env step
+        updates_per_step=num_envs,  # one gradient step per env step
         buffer_capacity=args.buffer,
         **({"actor_hidden": (32,), "critic_hidden": (32,)} if args.tiny else {}),
     )
     return Trainer(config, learner, tank=tank or None, env_overrides=env)
 
 
-def train_setting(setting: str, args) -> dict:
+def train_setting(setting: str, args, num_envs: int) -> dict:
     """Train one setting's runs; return the actor snapshots and the training log."""
     import jax
 
     from train.loop import host_stats
 
-    trainer = trainer_for(setting, args)
+    trainer = trainer_for(setting, args, num_envs)
     t0 = time.time()
     ls = trainer.init_runs()
     chunk = trainer.chunk_fn()
@@ -158,6 +163,53 @@ def plot(doc: dict, path: str) -> None:
     plt.close(fig)
 
 
+def _counts(p: argparse.ArgumentParser, text: str) -> list[int]:
+    try:
+        counts = [int(x) for x in text.split(",")]
+    except ValueError:
+        p.error(f"--num_envs must be comma-separated integers, got {text!r}")
+    if any(n < 1 for n in counts) or len(set(counts)) != len(counts):
+        p.error(f"--num_envs must be distinct integers >= 1, got {text!r}")
+    return counts
+
+
+def setting_key(name: str, num_envs: int, counts: list[int]) -> str:
+    """A setting's key in the results: its name at the study's env count (the first of
+    ``--num_envs``), ``name@Nenvs`` at the other counts."""
+    return name if num_envs == counts[0] else f"{name}@{num_envs}envs"
+
+
+def outcome(interval: dict) -> str:
+    """The comparison's outcome from a 95% interval of a difference."""
+    if interval["low"] > 0:
+        return "above 0"
+    if interval["high"] < 0:
+        return "below 0"
+    return "includes 0"
+
+
+def compare(doc: dict, counts: list[int]) -> None:
+    """Fill in the final difference tank minus no tank (Welch 95% interval) at each env count
+    that has both settings, and whether every count gives the same outcome."""
+    by_count = {}
+    for n in counts:
+        a = doc["settings"].get(setting_key("tank", n, counts))
+        b = doc["settings"].get(setting_key("no_tank", n, counts))
+        if a and b:
+            a, b = a["per_seed"], b["per_seed"]
+            by_count[str(n)] = {
+                k: welch_interval(a[k][-1], b[k][-1]) for k in ("forward_distance", "gym_return")
+            }
+    if str(counts[0]) in by_count:
+        doc["final_difference_tank_minus_no_tank"] = by_count[str(counts[0])]
+    if len(counts) > 1:
+        doc["final_difference_by_num_envs"] = by_count
+        outcomes = {n: outcome(d["forward_distance"]) for n, d in by_count.items()}
+        doc["outcome_by_num_envs"] = outcomes
+        if len(outcomes) == len(counts):
+            doc["same_outcome_at_every_env_count"] = len(set(outcomes.values())) == 1
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
@@ -165,7 +217,12 @@ def main(argv=None) -> int:
     p.add_argument("--env", default="halfcheetah")
     p.add_argument("--seeds", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--num_envs", type=int, default=100, help="envs per run")
+    p.add_argument(
+        "--num_envs",
+        default="100",
+        help="envs per run; a list (100,10) also runs every setting at the further counts, "
+        "to check that the count does not change the comparison",
+    )
     p.add_argument("--total_steps", type=int, default=200_000, help="env steps per run")
     p.add_argument("--buffer", type=int, default=20_000, help="FIFO replay transitions")
     p.add_argument("--eval_every", type=int, default=10_000)
@@ -174,15 +231,19 @@ def main(argv=None) -> int:
     p.add_argument("--tiny", action="store_true", help="small networks (smoke runs)")
     args = p.parse_args(argv)
     names = parse_only(p, args.only, SETTINGS, "settings")
-    for name in ("num_envs", "total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
+    counts = _counts(p, args.num_envs)
+    for name in ("total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
-    if args.eval_every % args.num_envs or args.total_steps % args.eval_every:
-        p.error("--eval_every must be a multiple of --num_envs and divide --total_steps")
-    if args.buffer % args.num_envs:
-        p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({args.num_envs})")
-    for name in names:  # every configuration error before anything compiles
-        trainer_for(name, args)
+    if args.total_steps % args.eval_every:
+        p.error("--eval_every must divide --total_steps")
+    for n in counts:
+        if args.eval_every % n:
+            p.error(f"--eval_every ({args.eval_every}) must be a multiple of --num_envs ({n})")
+        if args.buffer % n:
+            p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({n})")
+        for name in names:  # every configuration error before anything compiles
+            trainer_for(name, args, n)
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "early_stopping.json")
     t_start = time.time()
@@ -192,35 +253,35 @@ def main(argv=None) -> int:
         "config": {k: v for k, v in vars(args).items() if k not in ("out", "only")},
         "settings": {},
     }
-    for name in names:
-        print(f"== {name}", flush=True)
-        trained = train_setting(name, args)
-        t_eval = time.time()
-        ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
-        steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
-        doc["settings"][name] = {
-            "tank": SETTINGS[name][0],
-            "env": SETTINGS[name][1],
-            "seeds": args.seeds,
-            "steps": steps,
-            "per_seed": {k: v.tolist() for k, v in ev.items()},
-            "summary": {
-                k: [mean_interval(row) for row in ev[k]] for k in ("forward_distance", "gym_return")
-            },
-            "training": trained["log"],
-            "train_seconds": trained["train_seconds"],
-            "eval_seconds": time.time() - t_eval,
-        }
-        final = doc["settings"][name]["summary"]["forward_distance"][-1]
-        print(f"  {name}: final forward distance {final['mean']:.2f} m", flush=True)
-        doc["wall_seconds"] = time.time() - t_start
-        if "tank" in doc["settings"] and "no_tank" in doc["settings"]:
-            a, b = doc["settings"]["tank"]["per_seed"], doc["settings"]["no_tank"]["per_seed"]
-            doc["final_difference_tank_minus_no_tank"] = {
-                k: welch_interval(a[k][-1], b[k][-1]) for k in ("forward_distance", "gym_return")
+    for n in counts:
+        for name in names:
+            key = setting_key(name, n, counts)
+            print(f"== {key} ({n} envs per run)", flush=True)
+            trained = train_setting(name, args, n)
+            t_eval = time.time()
+            ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
+            steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
+            doc["settings"][key] = {
+                "tank": SETTINGS[name][0],
+                "env": SETTINGS[name][1],
+                "num_envs": n,
+                "seeds": args.seeds,
+                "steps": steps,
+                "per_seed": {k: v.tolist() for k, v in ev.items()},
+                "summary": {
+                    k: [mean_interval(row) for row in ev[k]]
+                    for k in ("forward_distance", "gym_return")
+                },
+                "training": trained["log"],
+                "train_seconds": trained["train_seconds"],
+                "eval_seconds": time.time() - t_eval,
             }
-        write_json(path, doc)
-        plot(doc, os.path.join(args.out, "fig6.2.png"))
+            final = doc["settings"][key]["summary"]["forward_distance"][-1]
+            print(f"  {key}: final forward distance {final['mean']:.2f} m", flush=True)
+            doc["wall_seconds"] = time.time() - t_start
+            compare(doc, counts)
+            write_json(path, doc)
+            plot(doc, os.path.join(args.out, "fig6.2.png"))
     print(f"wall-clock {doc['wall_seconds']:.0f} s; {path}")
     return 0
 

@@ -55,11 +55,41 @@ def test_depleted_fraction_weighs_each_chunk_and_seed_by_its_episodes():
     assert solve._depleted_fraction([]) is None
 
 
+def test_early_stopping_compares_the_settings_at_each_env_count():
+    def run(final):  # 3 seeds' forward distances at the first and the last snapshot
+        return {"per_seed": {k: [[0.0] * 3, final] for k in ("forward_distance", "gym_return")}}
+
+    counts = [100, 10]
+    doc = {
+        "settings": {
+            "tank": run([5.0, 6.0, 7.0]),
+            "no_tank": run([1.0, 1.5, 2.0]),
+            "tank@10envs": run([1.0, 2.0, 3.0]),
+        }
+    }
+    early_stopping.compare(doc, counts)
+    assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.5
+    assert doc["outcome_by_num_envs"] == {"100": "above 0"}
+    assert "same_outcome_at_every_env_count" not in doc  # 10 envs lacks no_tank yet
+    doc["settings"]["no_tank@10envs"] = run([1.0, 2.5, 3.5])
+    early_stopping.compare(doc, counts)
+    assert doc["outcome_by_num_envs"] == {"100": "above 0", "10": "includes 0"}
+    assert doc["same_outcome_at_every_env_count"] is False
+    doc["settings"]["no_tank@10envs"] = run([-3.0, -2.0, -1.5])
+    early_stopping.compare(doc, counts)
+    assert doc["same_outcome_at_every_env_count"] is True
+    assert early_stopping.setting_key("tank", 100, counts) == "tank"
+    assert early_stopping.setting_key("tank", 10, counts) == "tank@10envs"
+
+
 def test_study_settings_are_refused_before_compiling():
     with pytest.raises(SystemExit):
         early_stopping.main(["--out", "/tmp/x", "--only", "tank,nope"])
     with pytest.raises(SystemExit):
         early_stopping.main(["--out", "/tmp/x", "--num_envs", "3"])  # 10000 % 3
+    for bad in ("100,3", "10,10", "ten"):  # 10000 % 3; a count twice; not a number
+        with pytest.raises(SystemExit):
+            early_stopping.main(["--out", "/tmp/x", "--num_envs", bad])
     with pytest.raises(SystemExit):
         ablation.main(["--out", "/tmp/x", "--only", "nope"])
 
