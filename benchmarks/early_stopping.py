@@ -102,7 +102,7 @@ def train_setting(setting: str, args, num_envs: int) -> dict:
         row["wall_time"] = time.time() - t0
         log.append(row)
         print(
-            f"  {setting} step {row['step']}: return {np.mean(row['return']):.1f}, "
+            f"  {setting}@{num_envs}envs step {row['step']}: return {np.mean(row['return']):.1f}, "
             f"depleted {np.mean(row['depleted_fraction']):.2f}, {row['wall_time']:.0f} s",
             flush=True,
         )

@@ -112,14 +112,9 @@ def _evaluate(trainer, actor, seed: int = 123) -> dict[str, np.ndarray]:
     """Every run's evaluation (the task's rule), ``(runs,)`` arrays."""
     import jax
 
-    runs = trainer.config.runs
-    sweep = trainer.run_sweep_values()
-    keys = (
-        jax.random.split(jax.random.PRNGKey(seed), runs) if runs > 1 else jax.random.PRNGKey(seed)
-    )
-    value = None if sweep is None else jax.numpy.asarray(sweep if runs > 1 else sweep[0])
-    ev = jax.device_get(trainer.evaluate_fn()(actor, keys, value))
-    return {k: _per_run(v, runs) for k, v in ev.items()}
+    keys = trainer.eval_keys(jax.random.PRNGKey(seed))
+    ev = jax.device_get(trainer.evaluate_fn()(actor, keys, trainer.sweep_argument()))
+    return {k: _per_run(v, trainer.config.runs) for k, v in ev.items()}
 
 
 def _keep_logs(run_dir: str, out: str) -> None:

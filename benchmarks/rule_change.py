@@ -52,9 +52,8 @@ def main(argv=None) -> int:
     tc = trainer.config
     step, params = checkpoint.restore_params(args.run_dir, trainer.params_like())
     key = jax.random.PRNGKey(args.seed)
-    keys = key if tc.runs == 1 else jax.random.split(key, tc.runs)
-    sweep = trainer.run_sweep_values()
-    sweep = None if sweep is None else jnp.asarray(sweep if tc.runs > 1 else sweep[0])
+    keys = trainer.eval_keys(key)
+    sweep = trainer.sweep_argument()
     out = {
         "device": device_info(),
         "run_dir": args.run_dir,

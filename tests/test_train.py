@@ -283,6 +283,10 @@ def test_programs_compiled_in_the_background_equal_the_jitted_ones(runs, tmp_pat
     key = jax.random.PRNGKey(7)
     programs = trainer.compile_programs(key)
     a, b = programs.init(), trainer.init_runs()
+    if a.sweep is None:
+        assert trainer.sweep_argument() is None
+    else:
+        np.testing.assert_array_equal(trainer.sweep_argument(), a.sweep)
     checkpoint.save(str(tmp_path), 0, a)
     _, restored = checkpoint.restore(str(tmp_path), trainer.init_runs())
     a, stats_a = programs.chunk(a)
@@ -290,6 +294,7 @@ def test_programs_compiled_in_the_background_equal_the_jitted_ones(runs, tmp_pat
     restored, _ = programs.chunk(restored)
     ev_a = programs.evaluate(a.agent.actor, programs.eval_keys, a.sweep)
     keys = key if trainer.config.runs == 1 else jax.random.split(key, trainer.config.runs)
+    np.testing.assert_array_equal(trainer.eval_keys(key), keys)
     ev_b = trainer.evaluate_fn()(b.agent.actor, keys, b.sweep)
     for x, y, z in zip(*map(jax.tree.leaves, (a, b, restored)), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

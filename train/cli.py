@@ -537,7 +537,9 @@ def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
             f"{jax.default_backend()}; pass --recipe {runs_on} for the recipe of this device"
         )
     # Compiled in background threads, the evaluation beside the chunk (Trainer.compile_programs).
-    programs = trainer.compile_programs(jax.random.PRNGKey(tc.seed + 10_000))
+    programs = trainer.compile_programs(
+        jax.random.PRNGKey(tc.seed + 10_000), evaluate=tc.eval_every > 0
+    )
     state = programs.init()
     start_chunk = 0
     if args.resume and checkpoint.latest_step(run_dir) is not None:
@@ -642,7 +644,6 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
             raise SystemExit(f"nebjax: error: --video: {reason}")
 
     import jax
-    import jax.numpy as jnp
 
     from train import checkpoint, plots
     from train.loop import Trainer
@@ -653,10 +654,8 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     # Only the policy: the training state's shapes depend on the env settings changed here.
     step, params = checkpoint.restore_params(args.run_dir, trainer.params_like())
     actor = params["actor"]
-    sweep = trainer.run_sweep_values()
-    sweep = None if sweep is None else jnp.asarray(sweep if seeds > 1 else sweep[0])
-    key = jax.random.PRNGKey(args.seed)
-    keys = key if seeds == 1 else jax.random.split(key, seeds)
+    sweep = trainer.sweep_argument()
+    keys = trainer.eval_keys(jax.random.PRNGKey(args.seed))
     ev = jax.device_get(trainer.evaluate_fn()(actor, keys, sweep))
     out = {k: float(v) if seeds == 1 else [float(x) for x in v] for k, v in ev.items()}
     if seeds > 1:  # one value per seed, and their mean

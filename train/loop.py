@@ -222,7 +222,7 @@ def make_env(config: TrainConfig, tank: dict | None = None, **overrides):
 class Programs:
     """A run's compiled programs (:meth:`Trainer.compile_programs`): ``init()`` returns the
     placed first state, ``chunk(state)`` and ``evaluate(actor, eval_keys, sweep)`` run one
-    chunk and one evaluation."""
+    chunk and one evaluation (None where the run never evaluates)."""
 
     init: Any
     chunk: Any
@@ -371,17 +371,22 @@ class Trainer:
             sweep=sweep,
         )
 
+    def sweep_argument(self) -> jax.Array | None:
+        """The swept value as the programs take it: each run's value (a scalar for a single
+        run), or None without a sweep."""
+        sweep = self.run_sweep_values()
+        if sweep is None:
+            return None
+        return jnp.asarray(sweep if self.config.runs > 1 else sweep[0])
+
     def _init_program(self) -> tuple[Any, tuple]:
         """The jitted initialiser of every run and its arguments (see :meth:`init_runs`)."""
         c = self.config
-        sweep = self.run_sweep_values()
         if c.runs == 1:
-            value = None if sweep is None else jnp.asarray(sweep[0])
-            return jax.jit(self.init), (jax.random.PRNGKey(c.seed), value)
+            return jax.jit(self.init), (jax.random.PRNGKey(c.seed), self.sweep_argument())
         seeds = c.seed + np.arange(c.runs) % c.seeds
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-        value = None if sweep is None else jnp.asarray(sweep)
-        return jax.jit(jax.vmap(self.init)), (keys, value)
+        return jax.jit(jax.vmap(self.init)), (keys, self.sweep_argument())
 
     def init_runs(self) -> LoopState:
         """One state per run, stacked on a leading axis when there are several; sharded.
@@ -442,9 +447,10 @@ class Trainer:
         place = jax.devices()[0] if self.mesh is None else NamedSharding(self.mesh, PartitionSpec())
         return jax.device_put(keys, place)
 
-    def compile_programs(self, eval_key: jax.Array) -> Programs:
+    def compile_programs(self, eval_key: jax.Array, evaluate: bool = True) -> Programs:
         """The run's three programs (initialiser, chunk, evaluation), each compiled in a
-        background thread as soon as it is traced.
+        background thread as soon as it is traced; ``evaluate=False`` (a run that never
+        evaluates) leaves the evaluation out, ``Programs.evaluate`` is then None.
 
         Tracing holds Python's lock, so the three are traced one after another here; XLA's
         compilation does not, so the initialiser compiles while the chunk and the evaluation
@@ -469,13 +475,14 @@ class Trainer:
         chunk = self.chunk_fn().trace(state)
         chunk_done = pool.submit(lambda: chunk.lower().compile())
         keys = self.eval_keys(eval_key)
-        evaluate = self.evaluate_fn().trace(state.agent.actor, keys, state.sweep)
-        eval_done = pool.submit(lambda: evaluate.lower().compile())
+        if evaluate:
+            traced = self.evaluate_fn().trace(state.agent.actor, keys, state.sweep)
+            evaluate = _Compiling(pool.submit(lambda: traced.lower().compile()))
         pool.shutdown(wait=False)
         return Programs(
             init=lambda: self.shard(init_done.result()(*init_args)),
             chunk=_Compiling(chunk_done),
-            evaluate=_Compiling(eval_done),
+            evaluate=evaluate or None,
             eval_keys=keys,
         )
 
