@@ -82,8 +82,9 @@ def trainer_for(setting: str, args, num_envs: int):
     return Trainer(config, learner, tank=tank or None, env_overrides=env)
 
 
-def train_setting(setting: str, args, num_envs: int) -> dict:
-    """Train one setting's runs; return the actor snapshots and the training log."""
+def train_setting(setting: str, args, num_envs: int, key: str) -> dict:
+    """Train one setting's runs (``key`` names them in the progress lines); return the actor
+    snapshots and the training log."""
     import jax
 
     from train.loop import host_stats
@@ -102,7 +103,7 @@ def train_setting(setting: str, args, num_envs: int) -> dict:
         row["wall_time"] = time.time() - t0
         log.append(row)
         print(
-            f"  {setting}@{num_envs}envs step {row['step']}: return {np.mean(row['return']):.1f}, "
+            f"  {key} step {row['step']}: return {np.mean(row['return']):.1f}, "
             f"depleted {np.mean(row['depleted_fraction']):.2f}, {row['wall_time']:.0f} s",
             flush=True,
         )
@@ -257,7 +258,7 @@ def main(argv=None) -> int:
         for name in names:
             key = setting_key(name, n, counts)
             print(f"== {key} ({n} envs per run)", flush=True)
-            trained = train_setting(name, args, n)
+            trained = train_setting(name, args, n, key)
             t_eval = time.time()
             ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
             steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
