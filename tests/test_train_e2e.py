@@ -112,7 +112,8 @@ from train.loop import Trainer, TrainConfig, make_mesh
 from train.ddpg import LearnerConfig
 assert len(jax.devices()) == 4
 c = TrainConfig(num_envs=8, total_steps=16, log_every=8, eval_every=0, checkpoint_every=0)
-l = LearnerConfig(batch_size=8, buffer_capacity=64, actor_hidden=(32,), critic_hidden=(32,))
+# 8 envs and 8-wide layers: placement goes by role, not by shape (below).
+l = LearnerConfig(batch_size=8, buffer_capacity=64, actor_hidden=(8,), critic_hidden=(8,))
 one = Trainer(c, l); four = Trainer(c, l, mesh=make_mesh())
 a, sa = one.chunk_fn()(one.init_runs())
 b, sb = four.chunk_fn()(four.init_runs())
@@ -129,23 +130,19 @@ for x, y in zip(jax.tree.leaves((b, sb)), jax.tree.leaves((c, sc))):
     np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 ev = programs.evaluate(c.agent.actor, programs.eval_keys, c.sweep)
 assert np.isfinite(float(ev["eval/return"]))
-# Placement by role, not by shape: with 256 envs and 256-wide layers, weights whose leading
-# size is 256 stay replicated; every env and buffer leaf is split.
-c = TrainConfig(num_envs=256, total_steps=256, log_every=256, eval_every=0, checkpoint_every=0)
-l = LearnerConfig(batch_size=8, buffer_capacity=512, actor_hidden=(256,), critic_hidden=(256,))
-t = Trainer(c, l, mesh=make_mesh())
-for state in (t.init_runs(), t.chunk_fn()(t.init_runs())[0]):
+# Placement by role, not by shape: with 8 envs and 8-wide layers, weights whose leading
+# size is 8 stay replicated; every env and buffer leaf is split.
+for state in (four.init_runs(), b):
     agent = jax.tree.leaves(state.agent)
-    assert any(x.shape[0] == 256 for x in agent)
+    assert any(x.shape[0] == 8 for x in agent)
     assert all(x.sharding.is_fully_replicated for x in agent)
     for x in jax.tree.leaves((state.env_state, state.buffer.data, state.noise)):
         assert x.size == 0 or x.sharding.spec[0] == "data", (x.shape, x.sharding)
     assert state.buffer.position.sharding.is_fully_replicated
 print("ok")
 """
-    env = dict(
-        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
-    )
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     r = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
     )
