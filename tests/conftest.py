@@ -47,3 +47,8 @@ _LONGEST_FIRST = (
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file
+
+
+import toy_env  # noqa: E402  (after the cache settings: registering builds its model)
+
+toy_env.register()

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import toy_env
 
 from train import checkpoint
 from train.cli import main
@@ -23,6 +24,9 @@ from train.replay import (
 )
 
 SMALL = dict(actor_hidden=(32, 32), critic_hidden=(32, 32))
+# The loop's mechanics on the analytic toy task (tests/toy_env.py): a second or two to compile
+# where the MJX reacher takes a minute.
+TOY = toy_env.NAME
 
 
 def test_buffer_fifo_exact_after_wraparound_under_jit():
@@ -111,7 +115,7 @@ def test_nstep_needs_a_capacity_that_is_a_multiple_of_the_envs():
 
 
 def test_noise_spread_gives_each_env_its_own_scale():
-    config = TrainConfig(num_envs=64, total_steps=64, log_every=64, eval_every=0)
+    config = TrainConfig(env=TOY, num_envs=64, total_steps=64, log_every=64, eval_every=0)
     learner = LearnerConfig(noise_scale=0.1, noise_spread=0.9, batch_size=4, **SMALL)
     trainer = Trainer(config, learner)
     ls = trainer.init(jax.random.PRNGKey(0))
@@ -191,7 +195,13 @@ def test_probe_two_step_discounting():
 
 def test_truncation_bootstraps_and_terminal_obs_is_the_true_one():
     config = TrainConfig(
-        num_envs=4, total_steps=8, log_every=8, eval_every=0, checkpoint_every=0, episode_length=2
+        env=TOY,
+        num_envs=4,
+        total_steps=8,
+        log_every=8,
+        eval_every=0,
+        checkpoint_every=0,
+        episode_length=2,
     )
     trainer = Trainer(config, LearnerConfig(batch_size=4, buffer_capacity=16, **SMALL))
     ls = trainer.init(jax.random.PRNGKey(0))
@@ -207,7 +217,9 @@ def test_truncation_bootstraps_and_terminal_obs_is_the_true_one():
 
 
 def test_depletion_is_a_termination():
-    config = TrainConfig(num_envs=4, total_steps=8, log_every=8, eval_every=0, checkpoint_every=0)
+    config = TrainConfig(
+        env=TOY, num_envs=4, total_steps=8, log_every=8, eval_every=0, checkpoint_every=0
+    )
     trainer = Trainer(
         config,
         LearnerConfig(batch_size=4, buffer_capacity=64, warmup_steps=100, **SMALL),
@@ -219,11 +231,14 @@ def test_depletion_is_a_termination():
         ls, _ = step(ls)
     data = jax.device_get(ls.buffer.data)
     assert data.terminated[:20].sum() > 0
-    assert np.all(data.reward[:20][data.terminated[:20] == 1] <= -500)
+    penalty = trainer.neb_env.tank.depletion_penalty
+    assert np.all(data.reward[:20][data.terminated[:20] == 1] <= -penalty)
 
 
 def test_train_chunk_compiles_once():
-    config = TrainConfig(num_envs=4, total_steps=16, log_every=8, eval_every=0, checkpoint_every=0)
+    config = TrainConfig(
+        env=TOY, num_envs=4, total_steps=16, log_every=8, eval_every=0, checkpoint_every=0
+    )
     trainer = Trainer(config, LearnerConfig(batch_size=4, buffer_capacity=64, **SMALL))
     count = {"n": 0}
     original = trainer.iteration
@@ -240,9 +255,9 @@ def test_train_chunk_compiles_once():
     assert count["n"] == 1
 
 
-def _tiny(total, **kw):
+def _tiny(total, env=TOY, **kw):
     return TrainConfig(
-        num_envs=4, total_steps=total, log_every=8, eval_every=0, checkpoint_every=0, **kw
+        env=env, num_envs=4, total_steps=total, log_every=8, eval_every=0, checkpoint_every=0, **kw
     )
 
 
@@ -316,10 +331,10 @@ def test_policy_loads_into_an_env_with_other_shapes(tmp_path):
     """``nebjax eval --obstacles N`` of a run trained without obstacles: only the policy's
     parameters are read, so the env state's other shapes do not matter."""
     learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
-    trained = Trainer(_tiny(8, seeds=2), learner)
+    trained = Trainer(_tiny(8, env="reacher2d", seeds=2), learner)
     state = trained.init_runs()
     checkpoint.save(str(tmp_path), 8, state)
-    boxes = Trainer(_tiny(8, seeds=2), learner, env_overrides={"num_obstacles": 2})
+    boxes = Trainer(_tiny(8, env="reacher2d", seeds=2), learner, env_overrides={"num_obstacles": 2})
     with pytest.raises(ValueError):  # the whole state does not fit (what eval used to do)
         checkpoint.restore(str(tmp_path), boxes.init_runs())
     step, params = checkpoint.restore_params(str(tmp_path), boxes.params_like())
