@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import toy_env
 
 from train import checkpoint
 from train.cli import main
@@ -205,8 +206,9 @@ def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Trainer, "evaluate", evaluate)
     out = tmp_path / "run"
-    argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
-    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0", "--seeds", "2"]
+    argv = ["train", "--env", toy_env.NAME, "--num_envs", "4", "--total_steps", "48"]
+    argv += ["--log_every", "8", "--eval_every", "16", "--eval_envs", "2"]
+    argv += ["--checkpoint_every", "0", "--seeds", "2"]
     argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
     argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
     base = [*argv, "--stop_when_solved", "true", "--out", str(out), "--quiet"]
