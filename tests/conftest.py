@@ -10,6 +10,10 @@ import os
 
 import jax
 
+# Before anything imports MuJoCo (the toy task below does): `train` chooses MuJoCo's OpenGL
+# backend (MUJOCO_GL), which MuJoCo reads once, when it is first imported.
+import train  # noqa: F401
+
 _CACHE = os.path.abspath(
     os.environ.get("NEBJAX_TEST_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
 )
@@ -49,6 +53,6 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file
 
 
-import toy_env  # noqa: E402  (after the cache settings: registering builds its model)
+import toy_env  # noqa: E402
 
 toy_env.register()

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import toy_env
 
 import envs
 from envs import registry
@@ -81,7 +82,7 @@ def test_reacher_rule_takes_its_thresholds_from_the_task_config():
 
 @pytest.fixture
 def ruleless(monkeypatch):
-    spec = dataclasses.replace(envs.spec("reacher2d"), name="ruleless", success_rule=None)
+    spec = dataclasses.replace(envs.spec(toy_env.NAME), name="ruleless", success_rule=None)
     monkeypatch.setitem(registry._REGISTRY, "ruleless", spec)
     return spec
 

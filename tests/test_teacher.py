@@ -10,17 +10,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import toy_env
 
 from train import checkpoint
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig, Trainer
 from train.teacher import teacher_value
 
+TOY = toy_env.NAME  # the analytic task of tests/toy_env.py: feeding does not need MJX
 SMALL = LearnerConfig(batch_size=4, buffer_capacity=8, actor_hidden=(16,), critic_hidden=(16,))
 
 
 def _config(**kw):
-    base = dict(num_envs=4, total_steps=4, log_every=4, eval_every=0, checkpoint_every=0)
+    base = dict(env=TOY, num_envs=4, total_steps=4, log_every=4, eval_every=0, checkpoint_every=0)
     return TrainConfig(**{**base, **kw})
 
 
@@ -44,11 +46,11 @@ def teacher_dir(tmp_path_factory):
 
 def test_the_student_tank_is_fed_by_the_teacher_value_and_never_passes_emax(teacher_dir):
     path, teacher_state = teacher_dir
-    value = teacher_value(path, "reacher2d", run=1)
+    value = teacher_value(path, TOY, run=1)
     trainer = Trainer(_config(teacher=path, teacher_run=1), SMALL)
     env = trainer.eval_env  # the NEB env with the teacher's potential, no auto-reset
-    k = float(env.tank.feeding_coefficient)
-    task_obs = env.env.observation_size
+    k, e_max = float(env.tank.feeding_coefficient), float(env.tank.e_max)
+    task_obs, nu = env.env.observation_size, env.action_size
 
     def v(state):  # V_T on the task part of the student's observation
         return value(types.SimpleNamespace(obs=state.obs[..., :task_obs]))
@@ -58,7 +60,7 @@ def test_the_student_tank_is_fed_by_the_teacher_value_and_never_passes_emax(teac
         state = jax.vmap(env.reset)(jax.random.split(key, 16))
 
         def body(state, k_act):
-            action = jax.random.uniform(k_act, (16, 2), minval=-1, maxval=1)
+            action = jax.random.uniform(k_act, (16, nu), minval=-1, maxval=1)
             nstate = jax.vmap(env.step)(state, action)
             tank = nstate.info["tank"]
             drained = state.info["tank"].energy - jnp.sum(tank.energy_out, -1)
@@ -67,12 +69,13 @@ def test_the_student_tank_is_fed_by_the_teacher_value_and_never_passes_emax(teac
         return jax.lax.scan(body, state, jax.random.split(key, 40))[1]
 
     v0, v1, drained, tank = jax.device_get(rollout(jax.random.PRNGKey(0)))
-    expected = np.where(drained > 0, np.clip(k * (v1 - v0), 0.0, 10.0 - drained), 0.0)
+    expected = np.where(drained > 0, np.clip(k * (v1 - v0), 0.0, e_max - drained), 0.0)
     np.testing.assert_allclose(tank.energy_in, expected, rtol=1e-4, atol=1e-5)
-    assert (tank.energy_in > 0).mean() > 0.2  # the teacher really feeds it
-    assert np.all(tank.energy <= 10.0)
+    assert (tank.energy_in > 0).mean() > 0.05  # the teacher really feeds it (12% here)
+    assert np.all(tank.energy <= e_max)
     # The teacher's value is its critic at its own policy, with the tank slots of a full tank.
-    obs = jnp.concatenate([jnp.ones(task_obs), jnp.array([10.0, 0.0, 0.0, 0.0])])
+    slots = jnp.zeros(env.observation_size - task_obs).at[0].set(e_max)  # E first, no flows
+    obs = jnp.concatenate([jnp.ones(task_obs), slots])
     params = jax.tree.map(lambda x: x[1], teacher_state.agent)
     q = trainer.ddpg.critic.apply(params.critic, obs, trainer.ddpg.act(params.actor, obs))
     assert float(value(types.SimpleNamespace(obs=jnp.ones(task_obs)))) == pytest.approx(float(q))
@@ -81,7 +84,7 @@ def test_the_student_tank_is_fed_by_the_teacher_value_and_never_passes_emax(teac
 def test_bad_teachers_are_named_before_anything_compiles(teacher_dir, tmp_path):
     with pytest.raises(ValueError, match="--teacher .*no config.json"):
         _config(teacher=str(tmp_path / "nope"))
-    (tmp_path / "config.json").write_text(json.dumps({"train": {"env": "reacher2d"}}))
+    (tmp_path / "config.json").write_text(json.dumps({"train": {"env": TOY}}))
     with pytest.raises(ValueError, match="--teacher .*no checkpoint"):
         _config(teacher=str(tmp_path))
     with pytest.raises(ValueError, match="--teacher_run 2: the teacher has 2 runs"):
