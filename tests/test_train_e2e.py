@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import toy_env
 
+import envs
 from train import checkpoint
 from train.cli import main
 from train.loop import Trainer
@@ -154,16 +155,27 @@ def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, mo
     """Time-to-solve: per-run times are read after the evaluation, and the run stops early.
 
     The two runs are a ``--sweep k=5,15``: ``nebjax eval`` evaluates each with its own K.
+    On the toy task (tests/toy_env.py), whose episodes are 20 steps.
     """
+    spec = envs.spec(toy_env.NAME)
 
     def evaluate(self, actor_params, key, sweep=None):  # every run "solves" at once
         return {"eval/success_rate": jnp.ones(()), "eval/max_energy": jnp.zeros(())}
 
     monkeypatch.setattr(Trainer, "evaluate", evaluate)
     out = tmp_path / "run"
-    argv = ["train", "--num_envs", "4", "--total_steps", "48", "--log_every", "8"]
-    argv += ["--eval_every", "16", "--eval_envs", "2", "--checkpoint_every", "0"]
-    argv += ["--sweep", "k=5,15", "--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
+    argv = ["train", "--env", spec.name, "--num_envs", "4", "--total_steps", "48"]
+    argv += ["--log_every", "8", "--eval_every", "16", "--eval_envs", "2"]
+    argv += [
+        "--checkpoint_every",
+        "0",
+        "--sweep",
+        "k=5,15",
+        "--learner.batch_size",
+        "4",
+        "--learner.buffer_capacity",
+        "64",
+    ]
     argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
     argv += ["--stop_when_solved", "true", "--out", str(out), "--quiet"]
     assert main(argv) == 0
@@ -183,11 +195,13 @@ def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, mo
     assert main(["eval", str(out), "--episodes", "2", "--plot_seed", "1", *video]) == 0
     ev = json.load(open(out / "eval.json"))
     if render:
-        assert (out / "seed1.mp4").stat().st_size > 1000 and ev["video"]["frames"] == 200
+        assert (out / "seed1.mp4").stat().st_size > 1000 and ev["video"][
+            "frames"
+        ] == spec.episode_length
     assert ev["seeds"] == 2 and len(ev["eval/success_rate"]) == 2
     assert ev["sweep"] == {"feeding_coefficient": [5.0, 15.0]}
     assert ev["eval/max_energy/mean"] == pytest.approx(np.mean(ev["eval/max_energy"]))
-    assert max(ev["eval/max_energy"]) <= 10.0  # Emax of the reacher's tank
+    assert max(ev["eval/max_energy"]) <= spec.tank.e_max
     assert (out / "eval_rollout.png").exists()
     with pytest.raises(SystemExit, match="plot_seed"):
         main(["eval", str(out), "--plot_seed", "2"])

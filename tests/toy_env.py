@@ -1,11 +1,12 @@
 """A point mass on a rail with analytic dynamics: the learner tests' task.
 
-The loop's mechanics (resume, sweeps, seeds, truncation, depletion, background compiles)
-do not depend on the physics, and an MJX program takes a minute to compile on a 2-core CPU
-where this one takes a second or two. It is a brax-API env with the parts the NEB wrapper
-reads (``mj_model`` for the actuator's joint and gear, ``pipeline_state.qpos`` and
-``actuator_force``), registered as ``toy_point`` with a tank and a success rule of its own.
-Tests of the physics, the tasks and the CLI end to end keep the MJX tasks.
+The loop's mechanics (resume, sweeps, seeds, truncation, depletion, stopping, background
+compiles) do not depend on the physics, and an MJX program takes a minute to compile on a
+2-core CPU where this one takes a second or two. It is a brax-API env with the parts the NEB
+wrapper and the video read of an ``mjx.Data`` (``mj_model`` for the actuator's joint and
+gear; ``pipeline_state.qpos``, ``qvel``, ``actuator_force``, ``mocap_pos``), registered as
+``toy_point`` with a tank and a success rule of its own. Tests of the physics, the tasks,
+the safety properties on them and the CLI end to end keep the MJX tasks.
 """
 
 from __future__ import annotations
@@ -36,9 +37,12 @@ _XML = """
 
 @struct.dataclass
 class PointData:
+    """What the wrapper and the video read of an ``mjx.Data`` (no mocap bodies here)."""
+
     qpos: jax.Array
     qvel: jax.Array
     actuator_force: jax.Array
+    mocap_pos: jax.Array = struct.field(default_factory=lambda: jnp.zeros((0, 3)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +79,7 @@ class PointMass(Env):
         k_q, k_t = jax.random.split(rng)
         qpos = jax.random.uniform(k_q, (1,), minval=-0.5, maxval=0.5)
         target = jax.random.uniform(k_t, (), minval=-0.5, maxval=0.5)
-        data = PointData(qpos, jnp.zeros(1), jnp.zeros(1))
+        data = PointData(qpos, jnp.zeros(1), jnp.zeros(1), jnp.zeros((0, 3)))
         distance = jnp.abs(qpos[0] - target)
         metrics = {"reward/task": jnp.zeros(()), "distance": distance}
         return self._state(data, target, jnp.zeros(()), metrics, {"target": target})
@@ -85,7 +89,7 @@ class PointMass(Env):
         data = state.pipeline_state
         qvel = data.qvel + self.dt * (2.0 * force - self.config.damping * data.qvel)
         qpos = data.qpos + self.dt * qvel
-        data = PointData(qpos, qvel, force)
+        data = PointData(qpos, qvel, force, state.pipeline_state.mocap_pos)
         target = state.info["target"]
         distance = jnp.abs(qpos[0] - target)
         metrics = {"reward/task": -distance, "distance": distance}
