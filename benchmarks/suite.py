@@ -149,8 +149,10 @@ def main(argv=None) -> int:
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     import envs
 
-    if args.env not in envs.names():
-        p.error(f"--env: unknown env {args.env!r}; registered: {envs.names()}")
+    try:
+        envs.spec(args.env)
+    except ValueError as e:
+        p.error(f"--env: {e}")
     import jax
 
     prof = PROFILES[args.profile]

@@ -13,6 +13,8 @@ A task's entry also owns its success rule (:mod:`envs.rules`), the one evaluatio
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -60,10 +62,31 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _task_name(name: str) -> str:
+    """The registered name ``name`` refers to. ``MODULE:TASK`` (gymnasium's form) imports
+    ``MODULE`` first, whose import registers ``TASK``: a task of your own is then an env name
+    like any other (``nebjax train --env my_tasks:pusher``), in every process that reads it."""
+    module, colon, task = name.rpartition(":")
+    if not colon:
+        return name
+    if module not in sys.modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as e:
+            raise ValueError(f"env {name!r}: cannot import module {module!r}: {e}") from e
+    return task
+
+
 def spec(name: str) -> EnvSpec:
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; registered envs: {', '.join(names())}")
-    return _REGISTRY[name]
+    """The registered task ``name`` (or ``MODULE:TASK``); a ``ValueError`` listing the
+    registered tasks if there is none."""
+    task = _task_name(name)
+    if task not in _REGISTRY:
+        raise ValueError(
+            f"unknown env {name!r}; registered envs: {', '.join(names())} (a task of your "
+            "own: MODULE:TASK, where importing MODULE registers TASK)"
+        )
+    return _REGISTRY[task]
 
 
 def success_rule(name: str, task_config: Any, episode_length: int) -> SuccessRule | None:

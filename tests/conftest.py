@@ -53,6 +53,4 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file
 
 
-import toy_env  # noqa: E402
-
-toy_env.register()
+import toy_env  # noqa: E402, F401  (registers the learner tests' task, toy_point)

@@ -254,3 +254,27 @@ def test_a_later_run_in_the_same_process_counts_from_its_own_start():
     # In a fresh process the first run counts from the import of `train`.
     code = "from train import PROCESS_START, cli; assert cli._run_start() == PROCESS_START"
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ})
+
+
+def test_a_task_of_ones_own_trains_from_the_command_line_as_module_colon_task(tmp_path):
+    """``--env MODULE:TASK`` imports MODULE, whose import registers TASK, in the process that
+    trains and in any that reads the run back; bad names say what is wrong."""
+    out = tmp_path / "run"
+    name = f"toy_env:{toy_env.NAME}"
+    tests = os.path.dirname(os.path.abspath(__file__))
+    path = os.pathsep.join(filter(None, [tests, os.environ.get("PYTHONPATH")]))
+    cmd = [sys.executable, "-m", "train.cli", "train", "--env", name, "--num_envs", "4"]
+    cmd += ["--total_steps", "16", "--log_every", "8", "--eval_every", "16", "--eval_envs", "2"]
+    cmd += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64", "--quiet"]
+    cmd += ["--out", str(out)]
+    subprocess.run(cmd, check=True, env=dict(os.environ, PYTHONPATH=path))
+    assert json.load(open(out / "config.json"))["train"]["env"] == name
+    rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
+    assert rows[-1]["step"] == 16 and "eval/success_rate" in rows[-1]
+    assert envs.spec(name) is envs.spec(toy_env.NAME)
+    with pytest.raises(ValueError, match="cannot import module 'no_such_tasks'"):
+        envs.spec("no_such_tasks:pusher")
+    with pytest.raises(ValueError, match="unknown env 'toy_env:pusher'.*MODULE:TASK"):
+        envs.spec("toy_env:pusher")
+    with pytest.raises(SystemExit, match="--env: .*no_such_tasks"):
+        main(["train", "--env", "no_such_tasks:pusher", "--out", str(tmp_path / "never")])

@@ -117,3 +117,6 @@ def register() -> str:
             )
         )
     return NAME
+
+
+register()  # on import, so that ``--env toy_env:toy_point`` finds it in any process

@@ -349,10 +349,10 @@ def resolve_train_flags(
     pairs = _pairs(rest)
     given = dict((f[2:].replace("-", "_"), v) for f, v in pairs)
     env_name = given.get("env", saved["train"]["env"] if saved else "reacher2d")
-    if env_name not in envs.names():
-        raise SystemExit(
-            f"nebjax: error: --env: unknown env {env_name!r}; registered: {envs.names()}"
-        )
+    try:
+        envs.spec(env_name)
+    except ValueError as e:
+        raise SystemExit(f"nebjax: error: --env: {e}") from None
     train, learner, tank, env = parse_overrides(pairs, env_name)
     if saved:
         explicit = set(saved["train"]) | set(train)

@@ -93,8 +93,10 @@ class TrainConfig:
     deterministic: bool = False
 
     def __post_init__(self):
-        if self.env not in envs.names():
-            raise ValueError(f"--env: unknown env {self.env!r}; registered: {envs.names()}")
+        try:
+            envs.spec(self.env)
+        except ValueError as e:
+            raise ValueError(f"--env: {e}") from None
         positive = ("num_envs", "total_steps", "seeds", "log_every", "eval_envs")
         for name in positive:
             if getattr(self, name) < 1:
