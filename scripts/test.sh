@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set up (scripts/setup.sh) and run the default test suite on the CPU.
+# Set up (scripts/setup.sh) and run the default test suite on the CPU. Extra arguments go to
+# pytest: `bash scripts/test.sh -m integration` runs the end-to-end tier the default leaves out.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh || exit 1

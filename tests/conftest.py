@@ -27,24 +27,25 @@ for _name, _value in _SETTINGS.items():
     os.environ[_name.upper()] = str(_value)
 
 # The test files from the longest to the shortest (seconds of one worker on the 2-core CPU,
-# with an empty compilation cache): train 1215, reacher 1112, train_e2e 1060, reproduce 783,
-# bench 477, then the env files at 250-310 each. ``scripts/test.sh`` hands files to its two
-# workers in this order (``--dist loadfile --no-loadscope-reorder``), so a long file never
-# starts last and runs alone while the other worker idles; xdist's own order (most tests
-# first) started the one-test reproduce file last. Files not listed follow in their order.
+# with an empty compilation cache). Default run: reacher 809, train_e2e 245, halfcheetah 203,
+# train 175, arm1d 158, hrl 138, lookahead 124, the rest under 40 each. The `integration`
+# tier: reproduce 719, bench 351, train_e2e 198, affordance 195. ``scripts/test.sh`` hands
+# files to its two workers in this order (``--dist loadfile --no-loadscope-reorder``), so a
+# long file never starts last and runs alone while the other worker idles; xdist's own order
+# (most tests first) would start a one-test file last. Files not listed follow in their order.
 _LONGEST_FIRST = (
-    "test_train.py",
     "test_reacher.py",
-    "test_train_e2e.py",
     "test_reproduce.py",
+    "test_train_e2e.py",
     "test_bench.py",
-    "test_lookahead.py",
     "test_halfcheetah.py",
-    "test_hrl.py",
     "test_affordance.py",
+    "test_train.py",
     "test_arm1d.py",
-    "test_teacher.py",
-    "test_rules.py",
+    "test_hrl.py",
+    "test_lookahead.py",
+    "test_tank.py",
+    "test_video.py",
 )
 
 

@@ -63,6 +63,7 @@ def _constant_actor(ddpg, key, action: float) -> dict:
     return params
 
 
+@pytest.mark.integration
 def test_measure_puts_the_mass_on_each_runs_preferred_side():
     """Constant half torque (1.5 N m) pushes a 0.2 kg box through within 30 steps but not a
     2 kg one (the arm stalls). Run 0 turns the + way, run 1 the - way: each run's side is

@@ -20,6 +20,7 @@ from benchmarks import common, report, solve, suite
 from train.loop import TrainConfig
 
 
+@pytest.mark.integration
 def test_smoke_suite_writes_every_section(tmp_path):
     from train.cli import main
 
@@ -43,6 +44,7 @@ def test_smoke_suite_writes_every_section(tmp_path):
     assert path.with_name(path.stem + "-throughput.png").stat().st_size > 1000
 
 
+@pytest.mark.integration
 def test_time_to_solve_runs_while_the_other_programs_compile(tmp_path, monkeypatch):
     """The overlapped order: solve subprocess first, other sections compiled meanwhile."""
     tiny = ["--num_envs", "4", "--total_steps", "32", "--log_every", "8", "--eval_envs", "2"]

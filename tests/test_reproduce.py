@@ -10,6 +10,7 @@ from benchmarks import reproduce
 from train.cli import main
 
 
+@pytest.mark.integration
 def test_reproduce_smoke_runs_every_item_writes_the_report_and_resumes(tmp_path, capsys):
     out, work = tmp_path / "report", tmp_path / "work"
     argv = ["reproduce", "--out", str(out), "--work", str(work), "--budget", "smoke"]

@@ -331,10 +331,10 @@ def test_policy_loads_into_an_env_with_other_shapes(tmp_path):
     """``nebjax eval --obstacles N`` of a run trained without obstacles: only the policy's
     parameters are read, so the env state's other shapes do not matter."""
     learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
-    trained = Trainer(_tiny(8, env="reacher2d", seeds=2), learner)
+    trained = Trainer(_tiny(8, seeds=2), learner)
     state = trained.init_runs()
     checkpoint.save(str(tmp_path), 8, state)
-    boxes = Trainer(_tiny(8, env="reacher2d", seeds=2), learner, env_overrides={"num_obstacles": 2})
+    boxes = Trainer(_tiny(8, seeds=2), learner, env_overrides={"num_obstacles": 2})
     with pytest.raises(ValueError):  # the whole state does not fit (what eval used to do)
         checkpoint.restore(str(tmp_path), boxes.init_runs())
     step, params = checkpoint.restore_params(str(tmp_path), boxes.params_like())

@@ -107,6 +107,7 @@ def test_bad_flags_fail_before_compile_naming_the_flag(argv, flag, tmp_path):
         )
 
 
+@pytest.mark.integration
 def test_sharded_over_four_cpu_devices_matches_one_device_and_places_by_role():
     code = r"""
 import jax, numpy as np

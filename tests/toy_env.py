@@ -37,18 +37,21 @@ _XML = """
 
 @struct.dataclass
 class PointData:
-    """What the wrapper and the video read of an ``mjx.Data`` (no mocap bodies here)."""
+    """What the wrapper and the video read of an ``mjx.Data``."""
 
     qpos: jax.Array
     qvel: jax.Array
     actuator_force: jax.Array
-    mocap_pos: jax.Array = struct.field(default_factory=lambda: jnp.zeros((0, 3)))
+    mocap_pos: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
 class PointConfig:
     success_distance: float = 0.05
     damping: float = 0.5
+    # Markers that never touch the mass: only the state's shapes change (``mocap_pos``), as
+    # the reacher's obstacles change its state (a policy must load across them).
+    num_obstacles: int = 0
 
 
 class PointMass(Env):
@@ -79,7 +82,8 @@ class PointMass(Env):
         k_q, k_t = jax.random.split(rng)
         qpos = jax.random.uniform(k_q, (1,), minval=-0.5, maxval=0.5)
         target = jax.random.uniform(k_t, (), minval=-0.5, maxval=0.5)
-        data = PointData(qpos, jnp.zeros(1), jnp.zeros(1), jnp.zeros((0, 3)))
+        markers = jnp.zeros((self.config.num_obstacles, 3))
+        data = PointData(qpos, jnp.zeros(1), jnp.zeros(1), markers)
         distance = jnp.abs(qpos[0] - target)
         metrics = {"reward/task": jnp.zeros(()), "distance": distance}
         return self._state(data, target, jnp.zeros(()), metrics, {"target": target})
