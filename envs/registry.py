@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -69,11 +68,10 @@ def _task_name(name: str) -> str:
     module, colon, task = name.rpartition(":")
     if not colon:
         return name
-    if module not in sys.modules:
-        try:
-            importlib.import_module(module)
-        except ImportError as e:
-            raise ValueError(f"env {name!r}: cannot import module {module!r}: {e}") from e
+    try:
+        importlib.import_module(module)  # once per process: Python keeps imported modules
+    except ImportError as e:
+        raise ValueError(f"env {name!r}: cannot import module {module!r}: {e}") from e
     return task
 
 

@@ -54,4 +54,6 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable within a file
 
 
-import toy_env  # noqa: E402, F401  (registers the learner tests' task, toy_point)
+# Registers the learner tests' task, toy_point. Here, after `train` above: import sorting would
+# put it before `train` in the block at the top.
+import toy_env  # noqa: E402, F401

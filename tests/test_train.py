@@ -29,6 +29,12 @@ SMALL = dict(actor_hidden=(32, 32), critic_hidden=(32, 32))
 TOY = toy_env.NAME
 
 
+def _tiny(total, env=TOY, **kw):
+    return TrainConfig(
+        env=env, num_envs=4, total_steps=total, log_every=8, eval_every=0, checkpoint_every=0, **kw
+    )
+
+
 def test_buffer_fifo_exact_after_wraparound_under_jit():
     buf = buffer_init({"x": jnp.zeros(()), "y": jnp.zeros(2)}, capacity=5)
     insert = jax.jit(buffer_insert)
@@ -194,16 +200,9 @@ def test_probe_two_step_discounting():
 
 
 def test_truncation_bootstraps_and_terminal_obs_is_the_true_one():
-    config = TrainConfig(
-        env=TOY,
-        num_envs=4,
-        total_steps=8,
-        log_every=8,
-        eval_every=0,
-        checkpoint_every=0,
-        episode_length=2,
+    trainer = Trainer(
+        _tiny(8, episode_length=2), LearnerConfig(batch_size=4, buffer_capacity=16, **SMALL)
     )
-    trainer = Trainer(config, LearnerConfig(batch_size=4, buffer_capacity=16, **SMALL))
     ls = trainer.init(jax.random.PRNGKey(0))
     step = jax.jit(trainer.iteration)
     ls, _ = step(ls)
@@ -217,11 +216,8 @@ def test_truncation_bootstraps_and_terminal_obs_is_the_true_one():
 
 
 def test_depletion_is_a_termination():
-    config = TrainConfig(
-        env=TOY, num_envs=4, total_steps=8, log_every=8, eval_every=0, checkpoint_every=0
-    )
     trainer = Trainer(
-        config,
+        _tiny(8),
         LearnerConfig(batch_size=4, buffer_capacity=64, warmup_steps=100, **SMALL),
         tank={"e0": 0.2, "feeding_coefficient": 0.0},
     )
@@ -236,10 +232,7 @@ def test_depletion_is_a_termination():
 
 
 def test_train_chunk_compiles_once():
-    config = TrainConfig(
-        env=TOY, num_envs=4, total_steps=16, log_every=8, eval_every=0, checkpoint_every=0
-    )
-    trainer = Trainer(config, LearnerConfig(batch_size=4, buffer_capacity=64, **SMALL))
+    trainer = Trainer(_tiny(16), LearnerConfig(batch_size=4, buffer_capacity=64, **SMALL))
     count = {"n": 0}
     original = trainer.iteration
 
@@ -253,12 +246,6 @@ def test_train_chunk_compiles_once():
     for _ in range(3):
         ls, _ = fn(ls)
     assert count["n"] == 1
-
-
-def _tiny(total, env=TOY, **kw):
-    return TrainConfig(
-        env=env, num_envs=4, total_steps=total, log_every=8, eval_every=0, checkpoint_every=0, **kw
-    )
 
 
 def test_resume_equals_uninterrupted_bitwise(tmp_path):

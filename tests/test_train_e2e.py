@@ -167,16 +167,8 @@ def test_cli_stops_once_every_run_is_solved_then_evaluates_each_run(tmp_path, mo
     out = tmp_path / "run"
     argv = ["train", "--env", spec.name, "--num_envs", "4", "--total_steps", "48"]
     argv += ["--log_every", "8", "--eval_every", "16", "--eval_envs", "2"]
-    argv += [
-        "--checkpoint_every",
-        "0",
-        "--sweep",
-        "k=5,15",
-        "--learner.batch_size",
-        "4",
-        "--learner.buffer_capacity",
-        "64",
-    ]
+    argv += ["--checkpoint_every", "0", "--sweep", "k=5,15", "--learner.batch_size", "4"]
+    argv += ["--learner.buffer_capacity", "64"]
     argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8"]
     argv += ["--stop_when_solved", "true", "--out", str(out), "--quiet"]
     assert main(argv) == 0
