@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+from shared_programs import jit_tank_traced
 
 import envs
 from envs.reacher2d import OBSERVATION_NAMES, Reacher2D
@@ -78,18 +79,22 @@ def test_model_matches_the_facts():
 
 
 def _rollout(env, n_envs, n_steps, key, actions=None):
-    """Jitted scan of random (or given) actions; returns per-step states' pytrees."""
+    """Reset ``n_envs`` envs and step them through ``actions`` (``(n_steps, n_envs, A)``;
+    uniform random in [-1, 1] when ``None``) in one jitted scan; per-step records.
 
-    def run(key):
-        keys = jax.random.split(key, n_envs + 1)
-        state = jax.vmap(env.reset)(keys[1:])
+    The tank's numbers are traced (``shared_programs``): rollouts that differ only in them
+    share one compiled program."""
+    reset_key, action_key = jax.random.split(key)
+    if actions is None:
+        actions = jax.random.uniform(
+            action_key, (n_steps, n_envs, env.action_size), minval=-1, maxval=1
+        )
+    assert actions.shape == (n_steps, n_envs, env.action_size), actions.shape
 
-        def body(carry, k):
-            state, t = carry
-            if actions is None:
-                a = jax.random.uniform(k, (n_envs, env.action_size), minval=-1, maxval=1)
-            else:
-                a = actions[t]
+    def run(env, keys, actions):
+        state = jax.vmap(env.reset)(keys)
+
+        def body(state, a):
             nstate = jax.vmap(env.step)(state, a)
             rec = dict(
                 action=a,
@@ -102,11 +107,11 @@ def _rollout(env, n_envs, n_steps, key, actions=None):
                 reward=nstate.reward,
                 done=nstate.done,
             )
-            return (nstate, t + 1), rec
+            return nstate, rec
 
-        return jax.lax.scan(body, (state, 0), jax.random.split(keys[0], n_steps))[1]
+        return jax.lax.scan(body, state, actions)[1]
 
-    return jax.jit(run)(key)
+    return jit_tank_traced(run, env)(jax.random.split(reset_key, n_envs), actions)
 
 
 def _retarget(env, state, radius, phase, omega=0.0):
@@ -123,8 +128,15 @@ def _retarget(env, state, radius, phase, omega=0.0):
 
 
 def _scan(env, state, actions, batched=False):
-    """Jitted rollout of the given actions from ``state``; per-step records, on the host."""
-    return jax.device_get(jax.jit(lambda s, a: _scan_body(env, s, a, batched))(state, actions))
+    """Jitted rollout of the given actions from ``state`` (tank numbers traced); per-step
+    records, on the host."""
+    program = jit_tank_traced(lambda e, s, a: _scan_body(e, s, a, batched), env)
+    return jax.device_get(program(state, actions))
+
+
+def _vreset(env):
+    """Jitted, vmapped reset, tank numbers traced: ``keys -> states``."""
+    return jit_tank_traced(lambda e, keys: jax.vmap(e.reset)(keys), env)
 
 
 def _fingertip(env) -> int:
@@ -212,12 +224,12 @@ def test_actions_exactly_zero_after_decoupling():
     env = envs.make(
         "reacher2d", mode="inference", on_depletion="continue", tank={"e0": 0.5, "k": 0.0}
     )
-    actions = jnp.ones((30, 4, 2))
-    rec = jax.device_get(_rollout(env, 4, 30, jax.random.PRNGKey(0), actions=actions))
+    actions = jnp.ones((60, 8, 2))  # the shape of the bookkeeping test's rollout: one program
+    rec = jax.device_get(_rollout(env, 8, 60, jax.random.PRNGKey(0), actions=actions))
     depleted = rec["tank"].depleted
     assert depleted[-1].all()
     first = depleted.argmax(0)
-    for i in range(4):
+    for i in range(8):
         after = slice(first[i] + 1, None)
         assert np.all(rec["ctrl"][after, i] == 0) and np.all(rec["force"][after, i] == 0)
         assert np.all(rec["ctrl"][: first[i] + 1, i] == 1)
@@ -230,10 +242,11 @@ def test_learning_mode_terminates_with_penalty_and_inference_stops():
     for mode in ("learning", "inference"):
         env = envs.make("reacher2d", mode=mode, tank={"e0": 0.5, "k": 0.0})
         rec = jax.device_get(
-            _rollout(env, 2, 10, jax.random.PRNGKey(0), actions=jnp.ones((10, 2, 2)))
+            _rollout(env, 8, 60, jax.random.PRNGKey(0), actions=jnp.ones((60, 8, 2)))
         )
         t = rec["tank"].depleted.argmax(0)
-        for i in range(2):
+        assert rec["tank"].depleted[-1].all()
+        for i in range(8):
             assert rec["done"][t[i], i] == 1 and not rec["done"][: t[i], i].any()
             if mode == "learning":
                 assert rec["reward"][t[i], i] < -500
@@ -318,12 +331,24 @@ def test_jit_vmap_consistency_and_one_compile():
         )
 
 
+EPISODE = 20  # steps of the auto-reset tests' episodes (one program for all of them)
+
+
+def _episodes(tank=None, n_envs=3):
+    """Jitted ``(reset, step)`` of ``n_envs`` auto-reset reachers with ``EPISODE``-step
+    episodes, tank numbers traced."""
+    env = AutoResetWrapper(
+        VmapWrapper(EpisodeWrapper(envs.make("reacher2d", tank=tank), EPISODE, 1))
+    )
+    reset = jit_tank_traced(lambda e, k: e.reset(jax.random.split(k, n_envs)), env)
+    return reset, jit_tank_traced(lambda e, s, a: e.step(s, a), env)
+
+
 def test_truncation_is_not_reported_as_depletion():
-    base = envs.make("reacher2d")
-    env = AutoResetWrapper(VmapWrapper(EpisodeWrapper(base, 5, 1)))
-    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
-    step = jax.jit(env.step)
-    for _ in range(5):
+    reset, step = _episodes()
+    state = reset(jax.random.PRNGKey(0))
+    for _ in range(EPISODE):
+        assert not np.any(state.done == 1)
         state = step(state, jnp.zeros((3, 2)))
     assert np.all(state.done == 1) and np.all(state.info["truncation"] == 1)
     assert np.all(state.metrics["tank/depleted"] == 0)
@@ -332,13 +357,10 @@ def test_truncation_is_not_reported_as_depletion():
     assert np.all(state.info["steps"] == 0)
     assert not np.allclose(state.info["terminal_obs"], state.obs)
     # A depletion before the limit is a termination, not a truncation.
-    drained = AutoResetWrapper(
-        VmapWrapper(EpisodeWrapper(envs.make("reacher2d", tank={"e0": 0.3, "k": 0.0}), 50, 1))
-    )
-    s = jax.jit(drained.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
-    dstep, seen = jax.jit(drained.step), np.zeros(3, bool)
-    for _ in range(20):
-        s = dstep(s, jnp.ones((3, 2)))
+    reset, step = _episodes(tank={"e0": 0.3, "k": 0.0})
+    s, seen = reset(jax.random.PRNGKey(0)), np.zeros(3, bool)
+    for _ in range(EPISODE - 1):
+        s = step(s, jnp.ones((3, 2)))
         done = np.asarray(s.done) == 1
         new = done & ~seen
         assert np.all(np.asarray(s.info["truncation"])[new] == 0)
@@ -348,18 +370,20 @@ def test_truncation_is_not_reported_as_depletion():
 
 
 def test_auto_reset_draws_a_new_episode():
-    env = AutoResetWrapper(VmapWrapper(EpisodeWrapper(envs.make("reacher2d"), 2, 1)))
-    s = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    reset, step = _episodes()
+    s = reset(jax.random.PRNGKey(1))
     omega0 = np.asarray(s.info["target_omega"])
-    step = jax.jit(env.step)
-    s = step(step(s, jnp.zeros((2, 2))), jnp.zeros((2, 2)))
-    assert not np.allclose(omega0, s.info["target_omega"])
+    for _ in range(EPISODE - 1):
+        s = step(s, jnp.zeros((3, 2)))
+    np.testing.assert_array_equal(s.info["target_omega"], omega0)  # the same episode
+    s = step(s, jnp.zeros((3, 2)))
+    assert not np.any(np.isclose(omega0, s.info["target_omega"]))
 
 
 def test_unbounded_and_pure_depletion_tanks_run():
     for tank in ({"emax": math.inf, "level_reward_weight": 0.0}, {"k": 0.0}):
         env = envs.make("reacher2d", tank=tank)
-        rec = jax.device_get(_rollout(env, 4, 20, jax.random.PRNGKey(0)))
+        rec = jax.device_get(_rollout(env, 8, 60, jax.random.PRNGKey(0)))
         assert np.all(np.isfinite(rec["tank"].energy)) and np.all(np.isfinite(rec["reward"]))
         if tank.get("k") == 0.0:
             assert np.all(rec["tank"].energy_in == 0)
@@ -418,11 +442,10 @@ def test_obstacle_drains_the_tank_and_energy_in_follows_eq_3_7():
     assert e_in[blocked].sum() < 0.02 * e_out[blocked].sum()
     assert np.all(e_in[-20:] == 0)
     assert e_in.sum() < 0.05 * e_out.sum()
-    free = envs.make("reacher2d", mode="inference", on_depletion="continue")
-    s, free_step = jax.jit(free.reset)(jax.random.PRNGKey(0)), jax.jit(free.step)
-    for _ in range(30):
-        s = free_step(s, jnp.array([1.0, 0.0]))
-    assert float(s.pipeline_state.qpos[0]) > 1.0
+    # The same push with the box out of reach (the same compiled program): the arm swings on.
+    far = state.pipeline_state.replace(mocap_pos=jnp.asarray([[0.0, -3.0, 0.2]], jnp.float32))
+    free = _scan(env, state.replace(pipeline_state=far), jnp.tile(jnp.array([1.0, 0.0]), (30, 1)))
+    assert free["qpos"][:, 0].max() > 1.0
 
 
 def _arm_obstacle_distance(m, data, qpos, mocap_pos):
@@ -471,8 +494,10 @@ def test_obstacles_start_clear_of_the_arm():
 
 def test_wrapped_reward_is_eq_4_6():
     env, n, steps = envs.make("reacher2d"), 8, 40
-    reset = jax.jit(jax.vmap(env.reset))
-    run = jax.jit(lambda s, a: _scan_body(env, s, a, batched=True))
+    reset = _vreset(env)
+
+    def run(state, actions):
+        return _scan(env, state, actions, batched=True)
 
     def check(state, rec):
         d = _distances(env, state, rec)[1:]
@@ -485,7 +510,7 @@ def test_wrapped_reward_is_eq_4_6():
     # Random torques: the tank terms, both energy branches (an env may empty its tank).
     state = reset(jax.random.split(jax.random.PRNGKey(2), n))
     actions = jax.random.uniform(jax.random.PRNGKey(3), (steps, n, 2), minval=-1, maxval=1)
-    rec = jax.device_get(run(state, actions))
+    rec = run(state, actions)
     check(state, rec)
     assert rec["energy_in"].max() > 0.05 and rec["energy_out"].max() > 0.05
     # Target on the end effector, standing still, no torque: the +20 near term every step.
@@ -493,7 +518,7 @@ def test_wrapped_reward_is_eq_4_6():
     ee = state.pipeline_state.geom_xpos[:, _fingertip(env), :2]
     radius, phase = jnp.linalg.norm(ee, axis=-1), jnp.arctan2(ee[:, 1], ee[:, 0])
     state = jax.vmap(lambda s, r, p: _retarget(env, s, r, p))(state, radius, phase)
-    rec = jax.device_get(run(state, jnp.zeros((steps, n, 2))))
+    rec = run(state, jnp.zeros((steps, n, 2)))
     d = check(state, rec)
     assert np.all(d < 0.05) and not rec["depleted"].any()
     assert np.all(rec["reward"] > 18)  # 20 - 0.5 D - 5 (1 - 7/10), nothing out
@@ -505,11 +530,11 @@ def test_wrapped_reward_is_eq_4_6():
 
 def test_depletion_step_pays_the_penalty_once():
     env = envs.make("reacher2d", tank={"e0": 0.05})  # learning mode
-    n = 4
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(6), n))
+    n = 8  # 8 envs and 40 steps, as in the Eq. 4.6 test: the same two programs
+    state = _vreset(env)(jax.random.split(jax.random.PRNGKey(6), n))
     # Full positive torque turns the arm away from a target at -90 degrees: no energy in.
     state = jax.vmap(lambda s: _retarget(env, s, 1.5, -math.pi / 2))(state)
-    rec = _scan(env, state, jnp.ones((12, n, 2)), batched=True)
+    rec = _scan(env, state, jnp.ones((40, n, 2)), batched=True)
     d = _distances(env, state, rec)[1:]
     depleted = rec["depleted"]
     before = np.concatenate([np.zeros((1, n), bool), depleted[:-1]])
