@@ -33,13 +33,16 @@ for _name, _value in _SETTINGS.items():
 # files to its two workers in this order (``--dist loadfile --no-loadscope-reorder``), so a
 # long file never starts last and runs alone while the other worker idles; xdist's own order
 # (most tests first) would start a one-test file last. Files not listed follow in their order.
+# xdist also hands a worker its next file while the current one has two tests or fewer left,
+# so a worker starts with the 1st and 3rd files with tests selected: in the integration tier
+# the reproduce smoke (one test) shares its worker with affordance, the shortest of the rest.
 _LONGEST_FIRST = (
     "test_reacher.py",
     "test_reproduce.py",
     "test_train_e2e.py",
+    "test_affordance.py",
     "test_bench.py",
     "test_halfcheetah.py",
-    "test_affordance.py",
     "test_train.py",
     "test_arm1d.py",
     "test_hrl.py",
