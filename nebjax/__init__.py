@@ -1,5 +1,9 @@
 """nebjax: the Neural Energy Budget framework on JAX and MuJoCo-XLA."""
 
+# First: MuJoCo's OpenGL backend is set before anything imports MuJoCo.
+from nebjax import gl  # noqa: F401
+
+# isort: split
 from nebjax.feeding import (
     FeedingFn,
     LinearFeeding,

@@ -10,8 +10,9 @@ import os
 
 import jax
 
-# Before anything imports MuJoCo (the toy task below does): `train` chooses MuJoCo's OpenGL
-# backend (MUJOCO_GL), which MuJoCo reads once, when it is first imported.
+# Before anything imports MuJoCo (the toy task below imports it directly): nebjax's packages
+# choose MuJoCo's OpenGL backend (MUJOCO_GL, nebjax.gl), which MuJoCo reads once, when it is
+# first imported.
 import train  # noqa: F401
 
 _CACHE = os.path.abspath(

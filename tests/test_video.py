@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -47,3 +49,23 @@ def test_the_gl_backend_is_egl_only_where_libegl_exists(monkeypatch):
     assert train.default_gl() == "disable"  # egl would make `import mujoco` fail
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: f"lib{name}.so.1")
     assert train.default_gl() == "egl"
+
+
+def test_any_package_imported_first_sets_the_gl_backend():
+    """A script may import the tasks before the learner: MuJoCo (imported with the tasks)
+    must still get nebjax's backend, and render exactly as when ``train`` comes first."""
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    seen = {}
+    for first in ("train", "envs", "nebjax"):
+        script = (
+            f"import {first}, os, mujoco\n"
+            "from nebjax.gl import default_gl\n"
+            "from train.video import check_rendering\n"
+            "print(os.environ['MUJOCO_GL'] == default_gl(), check_rendering())\n"
+        )
+        out = subprocess.run(
+            [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
+        )
+        assert out.returncode == 0, out.stderr
+        seen[first] = out.stdout.strip().splitlines()[-1]  # after any import chatter
+    assert seen == dict.fromkeys(seen, "True None"), seen

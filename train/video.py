@@ -7,10 +7,10 @@ gets a side panel with the tank level as a bar (against ``Emax``, or the episode
 level when ``Emax`` is infinite) and its value. MP4 (H.264) through imageio's ffmpeg.
 
 The OpenGL backend is ``MUJOCO_GL``, read when MuJoCo is first imported: ``egl`` (GPU
-machines, and Mesa's software EGL on a CPU machine) or ``osmesa``. :mod:`train` sets it to
-``egl`` unless it is already set, or to ``disable`` where libEGL is missing (``egl`` would
-make importing MuJoCo fail); :func:`check_rendering` says why rendering cannot work here, or
-returns None.
+machines, and Mesa's software EGL on a CPU machine) or ``osmesa``. The first import of
+``nebjax``, ``envs`` or ``train`` sets it (:mod:`nebjax.gl`) to ``egl`` unless it is already
+set, or to ``disable`` where libEGL is missing (``egl`` would make importing MuJoCo fail);
+:func:`check_rendering` says why rendering cannot work here, or returns None.
 """
 
 from __future__ import annotations
