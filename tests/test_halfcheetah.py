@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from shared_programs import jit_tank_traced
 
 import envs
 from envs.halfcheetah import OBSERVATION_NAMES, HalfCheetah
@@ -119,9 +120,11 @@ def _run(name="halfcheetah", steps=40, tank=None, **overrides):
 
 
 def _rollout(env, steps=40, seed=0):
-    """States of ``env`` under a fixed sinusoidal gait that moves every joint."""
-    state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
-    step = jax.jit(env.step)
+    """States of ``env`` under a fixed sinusoidal gait that moves every joint. The tank's
+    numbers are traced: envs that differ only in them (the thesis and SI presets, a small
+    ``e0``) share the compiled reset and step."""
+    state = jit_tank_traced(lambda e, k: e.reset(k), env)(jax.random.PRNGKey(seed))
+    step = jit_tank_traced(lambda e, s, a: e.step(s, a), env)
     phase = np.arange(6) * 0.7
     out = [state]
     for t in range(steps):
