@@ -552,11 +552,14 @@ def test_depletion_step_pays_the_penalty_once():
         np.testing.assert_allclose(rec["reward"][t + 1 :, i], -0.5 * d[t + 1 :, i], atol=1e-5)
 
 
-def test_1024_envs_200_steps_under_one_jit():
+def test_1024_envs_50_steps_under_one_jit():
+    # 50 steps: on a 2-core CPU the run, not the compile, is what grows with the steps
+    # (200 steps took 65 s here); the 1e4-step property test above is the long one.
     env = envs.make("reacher2d")
-    rec = _rollout(env, 1024, 200, jax.random.PRNGKey(0))
+    rec = _rollout(env, 1024, 50, jax.random.PRNGKey(0))
     energy = np.asarray(rec["tank"].energy)
-    assert energy.shape == (200, 1024) and np.all(energy <= 10.0)
+    assert energy.shape == (50, 1024) and np.all(energy <= 10.0)
+    assert np.unique(energy[0]).size > 1000  # 1024 distinct envs, not one broadcast
 
 
 def test_registry_errors_list_what_exists():
