@@ -28,9 +28,10 @@ for _name, _value in _SETTINGS.items():
     os.environ[_name.upper()] = str(_value)
 
 # The test files from the longest to the shortest (seconds of one worker on the 2-core CPU,
-# with an empty compilation cache). Default run: reacher 809, train_e2e 245, halfcheetah 203,
-# train 175, arm1d 158, hrl 138, lookahead 124, the rest under 40 each. The `integration`
-# tier: reproduce 719, bench 351, train_e2e 198, affordance 195. ``scripts/test.sh`` hands
+# with an empty compilation cache; from CI's slowest-tests list). Default run: reacher about
+# 640, train_e2e about 280, arm1d about 150, lookahead about 150, halfcheetah about 140, hrl
+# 124, every other test under 17 s. The `integration` tier: reproduce 785, bench 360,
+# train_e2e 205, affordance 118. ``scripts/test.sh`` hands
 # files to its two workers in this order (``--dist loadfile --no-loadscope-reorder``), so a
 # long file never starts last and runs alone while the other worker idles; xdist's own order
 # (most tests first) would start a one-test file last. Files not listed follow in their order.
