@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -130,8 +131,13 @@ def _retarget(env, state, radius, phase, omega=0.0):
 def _scan(env, state, actions, batched=False):
     """Jitted rollout of the given actions from ``state`` (tank numbers traced); per-step
     records, on the host."""
-    program = jit_tank_traced(lambda e, s, a: _scan_body(e, s, a, batched), env)
-    return jax.device_get(program(state, actions))
+    return jax.device_get(_scan_program(env, batched)(state, actions))
+
+
+@functools.cache
+def _scan_program(env, batched):
+    """One jitted rollout per env: a test that scans the same env twice traces it once."""
+    return jit_tank_traced(lambda e, s, a: _scan_body(e, s, a, batched), env)
 
 
 def _vreset(env):
@@ -496,9 +502,6 @@ def test_wrapped_reward_is_eq_4_6():
     env, n, steps = envs.make("reacher2d"), 8, 40
     reset = _vreset(env)
 
-    def run(state, actions):
-        return _scan(env, state, actions, batched=True)
-
     def check(state, rec):
         d = _distances(env, state, rec)[1:]
         depleted = rec["depleted"]
@@ -510,7 +513,7 @@ def test_wrapped_reward_is_eq_4_6():
     # Random torques: the tank terms, both energy branches (an env may empty its tank).
     state = reset(jax.random.split(jax.random.PRNGKey(2), n))
     actions = jax.random.uniform(jax.random.PRNGKey(3), (steps, n, 2), minval=-1, maxval=1)
-    rec = run(state, actions)
+    rec = _scan(env, state, actions, batched=True)
     check(state, rec)
     assert rec["energy_in"].max() > 0.05 and rec["energy_out"].max() > 0.05
     # Target on the end effector, standing still, no torque: the +20 near term every step.
@@ -518,7 +521,7 @@ def test_wrapped_reward_is_eq_4_6():
     ee = state.pipeline_state.geom_xpos[:, _fingertip(env), :2]
     radius, phase = jnp.linalg.norm(ee, axis=-1), jnp.arctan2(ee[:, 1], ee[:, 0])
     state = jax.vmap(lambda s, r, p: _retarget(env, s, r, p))(state, radius, phase)
-    rec = run(state, jnp.zeros((steps, n, 2)))
+    rec = _scan(env, state, jnp.zeros((steps, n, 2)), batched=True)
     d = check(state, rec)
     assert np.all(d < 0.05) and not rec["depleted"].any()
     assert np.all(rec["reward"] > 18)  # 20 - 0.5 D - 5 (1 - 7/10), nothing out
