@@ -5,7 +5,12 @@ the task's recipe) and then measures every run's *soft mass limit*::
 
     python -m benchmarks.affordance --out benchmarks/results/arm1d-table5.2-h100
 
-``--run RUN_DIR`` skips the training and measures a finished run instead.
+``--run RUN_DIR`` skips the training and measures a finished run instead. ``--resume``
+continues ``--run_dir``'s training from its last checkpoint (where it has one) and measures
+only once the training is finished, so a study longer than one sitting is the same command
+run again, each time with ``--max_seconds``::
+
+    python -m benchmarks.affordance --out OUT --run_dir runs/table5.2 --resume --max_seconds 480
 
 The soft limit, operationally (README, "Experiment 2"):
 
@@ -54,8 +59,11 @@ LIGHT = 0.2
 GRID = tuple(round(0.2 + 0.1 * i, 1) for i in range(39))  # 0.2 ... 4.0 kg
 
 
-def train_args(run_dir: str, extra: list[str]) -> list[str]:
-    """The ``nebjax train`` command line of the study's training."""
+def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str]:
+    """The ``nebjax train`` command line of the study's training; ``resume``: continue the
+    run in ``run_dir`` (its saved config, with ``extra`` replacing values)."""
+    if resume:
+        return ["train", "--resume", run_dir, *extra]
     ks = ",".join(str(k) for k in THESIS_LIMITS)
     return ["train", "--env", "arm1d_push", "--sweep", f"k={ks}", "--seeds", "4"] + [
         "--out",
@@ -241,6 +249,28 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
     plt.close(fig)
 
 
+def has_checkpoint(run_dir: str) -> bool:
+    """Whether ``run_dir`` holds a complete checkpoint (a step folder; an interrupted write
+    leaves only a temporary one), found without starting JAX: this process must not take
+    the accelerator's memory before the training process does."""
+    folder = os.path.join(run_dir, "checkpoints")
+    return os.path.isdir(folder) and any(name.isdigit() for name in os.listdir(folder))
+
+
+def cut_off(run_dir: str) -> int | None:
+    """The last logged step of a training run that ``--max_seconds`` stopped before its
+    total steps, else None (finished, or stopped once solved)."""
+    import json
+
+    path = os.path.join(run_dir, "metrics.jsonl")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    last = rows[-1] if rows else {}
+    return last.get("step") if last.get("stopped_by") == "max_seconds" else None
+
+
 def load(run_dir: str, episode_length: int | None = None):
     """``(trainer, actors, sweep, step)`` of a finished run (every vmapped run's actor)."""
     from train import checkpoint
@@ -261,6 +291,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="folder for soft_limit.json and the plots")
     p.add_argument("--run", default=None, help="measure this finished run; no training")
     p.add_argument("--run_dir", default="runs/table5.2", help="where the training run goes")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue --run_dir's training from its last checkpoint where it has one; "
+        "measure only once the training has finished",
+    )
     p.add_argument("--episodes", type=int, default=64, help="episodes per (run, mass)")
     p.add_argument("--noise", type=float, default=0.05, help="action noise std in the study")
     p.add_argument("--seed", type=int, default=2024)
@@ -278,13 +314,16 @@ def main(argv=None) -> int:
     grid = tuple(round(GRID[0] + (GRID[-1] - GRID[0]) * i / n, 3) for i in range(n + 1))
     if args.run and extra:
         p.error(f"training flags {extra} given with --run (which skips training)")
+    if args.run and args.resume:
+        p.error("--resume continues --run_dir's training; --run skips training")
     t_start = time.time()
     os.makedirs(args.out, exist_ok=True)
     run_dir = args.run
     train_seconds = None
     if run_dir is None:
         run_dir = args.run_dir
-        cmd = train_args(run_dir, extra)
+        resume = args.resume and has_checkpoint(run_dir)
+        cmd = train_args(run_dir, extra, resume)
         print("nebjax " + " ".join(cmd), flush=True)
         # Its own process, as a user runs it (and the command line stays above benchmarks).
         if subprocess.run([sys.executable, "-m", "train.cli", *cmd]).returncode:
@@ -293,6 +332,13 @@ def main(argv=None) -> int:
         for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
             if os.path.exists(os.path.join(run_dir, name)):
                 shutil.copy(os.path.join(run_dir, name), os.path.join(args.out, name))
+        step = cut_off(run_dir)
+        if args.resume and step is not None:
+            print(
+                f"training stopped by --max_seconds at step {step}: the soft limits are "
+                "measured once it finishes; run the same command again to continue it"
+            )
+            return 0
 
     import jax
 

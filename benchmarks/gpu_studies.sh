@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # GPU studies, one per argument, in the order given:  bash benchmarks/gpu_studies.sh OUT STUDY...
-#   table5.2   Experiment 2's soft mass limit per K (python -m benchmarks.affordance), OUT/table5.2
+#   table5.2   Experiment 2's soft mass limit per K (python -m benchmarks.affordance), OUT/table5.2;
+#              it continues the training in $TABLE52_RUN (runs/table5.2) where that holds a
+#              checkpoint, so with TABLE52_FLAGS="--max_seconds 480" it runs over several calls
 #   lookahead  throughput of the lookahead tank next to the threshold tank at 4096 and 65536
 #              envs (python -m benchmarks.throughput), OUT/lookahead
 #   determinism  the reacher's recipe run twice plain and twice with --deterministic
@@ -23,11 +25,11 @@ for study in "$@"; do
   case "$study" in
     table5.2)
       mkdir -p "$out/table5.2"
-      run=${TABLE52_RUN:-/tmp/nebjax-table5.2}
+      run=${TABLE52_RUN:-runs/table5.2}
       # Partial results survive a cut-off: the run's metrics are copied out as they grow.
       (while sleep 15; do cp "$run/metrics.jsonl" "$out/table5.2/" 2>/dev/null || true; done) &
       copier=$!
-      python3 -m benchmarks.affordance --out "$out/table5.2" --run_dir "$run" \
+      python3 -m benchmarks.affordance --out "$out/table5.2" --run_dir "$run" --resume \
         ${TABLE52_FLAGS:-} 2>&1 | tr '\r' '\n' | grep --line-buffered -v '^ *[0-9]*%|' || true
       kill $copier
       ;;

@@ -92,3 +92,55 @@ def test_measure_puts_the_mass_on_each_runs_preferred_side():
     np.testing.assert_array_equal(out["fail"], [[0.0, 1.0], [0.0, 1.0]])
     summary = affordance.summarize(out, None, grid)
     assert [r["soft_limit"] for r in summary["runs"]] == [pytest.approx(1.1)] * 2
+
+
+def _fake_training(monkeypatch, stopped_by: str) -> list:
+    """``subprocess.run`` replaced by a training that logs one row ending with
+    ``stopped_by``; returns the list the commands it was given go to."""
+    import json
+    import os
+    import subprocess
+
+    calls = []
+
+    def run(cmd, *a, **k):
+        calls.append(cmd[3:])  # [python, -m, train.cli, ...]
+        i = cmd.index("--resume") if "--resume" in cmd else cmd.index("--out")
+        run_dir = cmd[i + 1]
+        os.makedirs(os.path.join(run_dir, "checkpoints", "512"), exist_ok=True)
+        with open(os.path.join(run_dir, "metrics.jsonl"), "a") as f:
+            f.write(json.dumps({"step": 512, "stopped_by": stopped_by}) + "\n")
+        return subprocess.CompletedProcess(cmd, 0)
+
+    monkeypatch.setattr(affordance.subprocess, "run", run)
+    return calls
+
+
+def test_resume_continues_the_checkpointed_training_and_waits_for_it_to_finish(
+    tmp_path, monkeypatch
+):
+    """``--resume``: the first call starts the training (nothing to continue yet), the next
+    continues it with ``--resume``; a training cut off by ``--max_seconds`` is not measured."""
+    calls = _fake_training(monkeypatch, "max_seconds")
+    run_dir, out = str(tmp_path / "run"), str(tmp_path / "out")
+    argv = ["--out", out, "--run_dir", run_dir, "--resume", "--max_seconds", "5"]
+    assert affordance.main(argv) == 0
+    assert calls[0][:2] == ["train", "--env"] and "--overwrite" in calls[0]
+    assert calls[0][-2:] == ["--max_seconds", "5"]
+    assert affordance.main(argv) == 0
+    assert calls[1] == ["train", "--resume", run_dir, "--max_seconds", "5"]
+    assert not (tmp_path / "out" / "soft_limit.json").exists()
+
+
+def test_checkpoint_and_cut_off_are_read_from_the_run_folder(tmp_path):
+    run = tmp_path / "run"
+    assert not affordance.has_checkpoint(str(run)) and affordance.cut_off(str(run)) is None
+    (run / "checkpoints" / "512.orbax-checkpoint-tmp-1").mkdir(parents=True)
+    assert not affordance.has_checkpoint(str(run))  # an interrupted write
+    (run / "checkpoints" / "512").mkdir()
+    assert affordance.has_checkpoint(str(run))
+    for stopped_by, expected in (("max_seconds", 512), ("total_steps", None), ("solved", None)):
+        (run / "metrics.jsonl").write_text(
+            f'{{"step": 256}}\n{{"step": 512, "stopped_by": "{stopped_by}"}}\n'
+        )
+        assert affordance.cut_off(str(run)) == expected
