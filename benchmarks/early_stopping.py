@@ -31,6 +31,9 @@ at each count (keys ``tank``, ``tank@10envs``, ...) and reports the final differ
 count and whether all give the same outcome (interval above 0, below 0, or including 0), for
 example on a smaller budget (``--total_steps 50000 --buffer 5000 --eval_every 5000``).
 
+``--resume`` keeps the settings already in ``--out``'s ``early_stopping.json`` (written with
+the same flags) and runs only the others, so the study can be run in several sittings.
+
 Writes ``early_stopping.json`` (per setting, step and seed the distance and gym return;
 per setting and step the mean and 95% t-interval over seeds; the final difference of
 ``tank`` against ``no_tank`` with its Welch interval; device, wall-clock) and
@@ -136,6 +139,12 @@ def evaluate_snapshots(trainer, snapshots, seed: int) -> dict[str, np.ndarray]:
     return out
 
 
+def setting_devices(doc: dict) -> list[str]:
+    """The devices the settings ran on (several where sittings of ``--resume`` differ)."""
+    first = doc["device"]["device"]
+    return sorted({s.get("device", first) for s in doc["settings"].values()} or {first})
+
+
 def plot(doc: dict, path: str) -> None:
     import matplotlib
 
@@ -158,7 +167,8 @@ def plot(doc: dict, path: str) -> None:
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.suptitle(f"HalfCheetah, 20k FIFO buffer: mean and 95% interval ({doc['device']['device']})")
+    devices = " / ".join(setting_devices(doc))
+    fig.suptitle(f"HalfCheetah, 20k FIFO buffer: mean and 95% interval ({devices})")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -211,6 +221,23 @@ def compare(doc: dict, counts: list[int]) -> None:
             doc["same_outcome_at_every_env_count"] = len(set(outcomes.values())) == 1
 
 
+def resumed(p: argparse.ArgumentParser, path: str, config: dict) -> dict | None:
+    """The results in ``path`` to continue (None where there is no file yet); an error
+    naming the flags that differ where they were written with other flags."""
+    import json
+
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        doc = json.load(f)
+    old = doc.get("config", {})
+    differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
+    if differ:
+        was = ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
+        p.error(f"--resume: {path} was written with other flags: {was}")
+    return doc
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
@@ -230,6 +257,12 @@ def main(argv=None) -> int:
     p.add_argument("--eval_episodes", type=int, default=4, help="episodes per run and snapshot")
     p.add_argument("--episode_length", type=int, default=1000)
     p.add_argument("--tiny", action="store_true", help="small networks (smoke runs)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the settings already in --out's early_stopping.json (same flags) and run "
+        "only the others",
+    )
     args = p.parse_args(argv)
     names = parse_only(p, args.only, SETTINGS, "settings")
     counts = _counts(p, args.num_envs)
@@ -245,24 +278,32 @@ def main(argv=None) -> int:
             p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({n})")
         for name in names:  # every configuration error before anything compiles
             trainer_for(name, args, n)
-    os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "early_stopping.json")
+    config = {k: v for k, v in vars(args).items() if k not in ("out", "only", "resume")}
+    kept = resumed(p, path, config) if args.resume else None
+    os.makedirs(args.out, exist_ok=True)
     t_start = time.time()
-    doc = {
-        "device": device_info(),
+    device = device_info()
+    doc = kept or {
+        "device": device,
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "config": {k: v for k, v in vars(args).items() if k not in ("out", "only")},
+        "config": config,
         "settings": {},
     }
+    before = doc.get("wall_seconds", 0.0)  # the earlier sittings' time
     for n in counts:
         for name in names:
             key = setting_key(name, n, counts)
+            if key in doc["settings"]:
+                print(f"== {key}: kept from {path}", flush=True)
+                continue
             print(f"== {key} ({n} envs per run)", flush=True)
             trained = train_setting(name, args, n, key)
             t_eval = time.time()
             ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
             steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
             doc["settings"][key] = {
+                "device": device["device"],
                 "tank": SETTINGS[name][0],
                 "env": SETTINGS[name][1],
                 "num_envs": n,
@@ -279,11 +320,12 @@ def main(argv=None) -> int:
             }
             final = doc["settings"][key]["summary"]["forward_distance"][-1]
             print(f"  {key}: final forward distance {final['mean']:.2f} m", flush=True)
-            doc["wall_seconds"] = time.time() - t_start
+            doc["wall_seconds"] = before + time.time() - t_start
+            doc["devices"] = setting_devices(doc)
             compare(doc, counts)
             write_json(path, doc)
             plot(doc, os.path.join(args.out, "fig6.2.png"))
-    print(f"wall-clock {doc['wall_seconds']:.0f} s; {path}")
+    print(f"wall-clock {doc.get('wall_seconds', 0.0):.0f} s; {path}")
     return 0
 
 

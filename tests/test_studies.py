@@ -108,3 +108,42 @@ def test_reproduce_verdicts_need_a_95_interval_not_just_the_means():
     verdict, gap = reproduce.power_verdict([0.5, 0.6, 0.4], [4.0, 4.2, 3.9])
     assert verdict == "reproduced" and gap["mean"] == pytest.approx(3.5333, abs=1e-3)
     assert reproduce.power_verdict([0.5], [4.0])[0].startswith("differs")
+
+
+def test_early_stopping_resume_keeps_the_settings_already_measured(tmp_path, monkeypatch, capsys):
+    """A study cut off after its first setting: ``--resume`` runs only the missing one and
+    compares both; other flags than the file's are refused, naming the flag."""
+    import json
+
+    trained = []
+
+    def fake_train(name, args, n, key):
+        if name == "no_tank" and not args.resume:
+            raise KeyboardInterrupt  # the first sitting is cut off here
+        trained.append(key)
+        return {"trainer": None, "snapshots": [0, 1], "log": [], "train_seconds": 1.0}
+
+    def fake_eval(trainer, snapshots, seed):
+        final = 5.0 if trained[-1] == "tank" else 1.0
+        per_seed = np.array([[0.0, 0.0, 0.0], [final, final + 1, final + 2]])
+        return {"forward_distance": per_seed, "gym_return": per_seed, "depleted_rate": per_seed}
+
+    monkeypatch.setattr(early_stopping, "train_setting", fake_train)
+    monkeypatch.setattr(early_stopping, "evaluate_snapshots", fake_eval)
+    out = str(tmp_path)
+    argv = ["--out", out, "--only", "tank,no_tank", "--tiny", "--seeds", "3"]
+    argv += ["--total_steps", "1000", "--eval_every", "500", "--buffer", "500"]
+    with pytest.raises(KeyboardInterrupt):
+        early_stopping.main(argv)
+    doc = json.loads((tmp_path / "early_stopping.json").read_text())
+    assert list(doc["settings"]) == ["tank"] and "final_difference_tank_minus_no_tank" not in doc
+    assert early_stopping.main([*argv, "--resume"]) == 0
+    assert trained == ["tank", "no_tank"]  # the tank setting was not trained again
+    assert "== tank: kept from" in capsys.readouterr().out
+    doc = json.loads((tmp_path / "early_stopping.json").read_text())
+    assert list(doc["settings"]) == ["tank", "no_tank"]
+    assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.0
+    assert doc["devices"] == [doc["settings"]["tank"]["device"]]
+    with pytest.raises(SystemExit):
+        early_stopping.main([*argv, "--resume", "--seed", "7"])
+    assert "--seed 0 (now 7)" in capsys.readouterr().err
