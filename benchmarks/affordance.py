@@ -258,8 +258,9 @@ def has_checkpoint(run_dir: str) -> bool:
 
 
 def cut_off(run_dir: str) -> int | None:
-    """The last logged step of a training run that ``--max_seconds`` stopped before its
-    total steps, else None (finished, or stopped once solved)."""
+    """The last logged step of a training run stopped before its total steps (by
+    ``--max_seconds`` or cut off) and not because it had solved the task; None for a
+    finished run or where nothing was logged."""
     import json
 
     path = os.path.join(run_dir, "metrics.jsonl")
@@ -267,8 +268,11 @@ def cut_off(run_dir: str) -> int | None:
         return None
     with open(path) as f:
         rows = [json.loads(line) for line in f if line.strip()]
-    last = rows[-1] if rows else {}
-    return last.get("step") if last.get("stopped_by") == "max_seconds" else None
+    with open(os.path.join(run_dir, "config.json")) as f:
+        total = json.load(f)["train"]["total_steps"]
+    if not rows or rows[-1].get("stopped_by") == "solved":
+        return None
+    return rows[-1]["step"] if rows[-1]["step"] < total else None
 
 
 def load(run_dir: str, episode_length: int | None = None):

@@ -108,6 +108,8 @@ def _fake_training(monkeypatch, stopped_by: str) -> list:
         i = cmd.index("--resume") if "--resume" in cmd else cmd.index("--out")
         run_dir = cmd[i + 1]
         os.makedirs(os.path.join(run_dir, "checkpoints", "512"), exist_ok=True)
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            json.dump({"train": {"total_steps": 1024}}, f)
         with open(os.path.join(run_dir, "metrics.jsonl"), "a") as f:
             f.write(json.dumps({"step": 512, "stopped_by": stopped_by}) + "\n")
         return subprocess.CompletedProcess(cmd, 0)
@@ -133,14 +135,18 @@ def test_resume_continues_the_checkpointed_training_and_waits_for_it_to_finish(
 
 
 def test_checkpoint_and_cut_off_are_read_from_the_run_folder(tmp_path):
+    import json
+
     run = tmp_path / "run"
     assert not affordance.has_checkpoint(str(run)) and affordance.cut_off(str(run)) is None
     (run / "checkpoints" / "512.orbax-checkpoint-tmp-1").mkdir(parents=True)
     assert not affordance.has_checkpoint(str(run))  # an interrupted write
     (run / "checkpoints" / "512").mkdir()
     assert affordance.has_checkpoint(str(run))
-    for stopped_by, expected in (("max_seconds", 512), ("total_steps", None), ("solved", None)):
-        (run / "metrics.jsonl").write_text(
-            f'{{"step": 256}}\n{{"step": 512, "stopped_by": "{stopped_by}"}}\n'
-        )
+    (run / "config.json").write_text('{"train": {"total_steps": 1024}}')
+    cases = [("max_seconds", 512, 512), ("solved", 512, None), ("total_steps", 1024, None)]
+    cases += [(None, 512, 512)]  # a sitting killed before its last row could say why
+    for stopped_by, step, expected in cases:
+        last = {"step": step} if stopped_by is None else {"step": step, "stopped_by": stopped_by}
+        (run / "metrics.jsonl").write_text('{"step": 256}\n' + json.dumps(last) + "\n")
         assert affordance.cut_off(str(run)) == expected
