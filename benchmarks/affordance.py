@@ -263,15 +263,13 @@ def cut_off(run_dir: str) -> int | None:
     finished run or where nothing was logged."""
     import json
 
-    path = os.path.join(run_dir, "metrics.jsonl")
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        rows = [json.loads(line) for line in f if line.strip()]
-    with open(os.path.join(run_dir, "config.json")) as f:
-        total = json.load(f)["train"]["total_steps"]
+    from train.result import read_rows
+
+    rows = read_rows(run_dir)
     if not rows or rows[-1].get("stopped_by") == "solved":
         return None
+    with open(os.path.join(run_dir, "config.json")) as f:
+        total = json.load(f)["train"]["total_steps"]
     return rows[-1]["step"] if rows[-1]["step"] < total else None
 
 
