@@ -462,3 +462,38 @@ def test_twin_critics_regress_on_the_minimum_of_their_targets():
     np.testing.assert_allclose(ddpg.q(agent.critic, batch.obs, batch.action), q.min(0))
     agent2, losses = jax.jit(ddpg.update)(agent, batch)
     assert np.isfinite(losses["loss/critic"]) and np.isfinite(losses["loss/actor"])
+
+
+def test_policy_delay_updates_the_actor_and_targets_once_per_group():
+    learner = LearnerConfig(
+        batch_size=4, buffer_capacity=64, updates_per_step=6, policy_delay=3, tau=0.1, **SMALL
+    )
+    trainer = Trainer(_tiny(64), learner)
+    ls = trainer.init(jax.random.PRNGKey(0))
+    step = jax.jit(trainer.iteration)
+    for _ in range(3):  # fills the buffer past one minibatch; learning starts on the first
+        ls, stats = step(ls)
+    assert float(stats["learning"]) == 1.0
+    # Adam counts its steps: the critic took all 18 gradient steps, the actor one in three.
+    assert int(ls.agent.critic_opt[0].count) == 18
+    assert int(ls.agent.actor_opt[0].count) == 6
+
+    # One group is its first two minibatches' critic steps, then a whole step on the third.
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    agent, losses = jax.jit(trainer.update_group)(ls.agent, ls.buffer, keys)
+    ref = ls.agent
+    for k in keys[:2]:
+        ref, _ = trainer.ddpg.update_critic(ref, *trainer.sample(ls.buffer, k, learner))
+    ref, _ = trainer.ddpg.update(ref, *trainer.sample(ls.buffer, keys[2], learner))
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6), agent, ref)
+    # The targets moved once, a tenth of the way to the group's final actor.
+    mixed = jax.tree.map(lambda t, a: 0.9 * t + 0.1 * a, ls.agent.target_actor, agent.actor)
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5), agent.target_actor, mixed
+    )
+    assert np.isfinite(losses["loss/critic"]) and np.isfinite(losses["loss/actor"])
+
+    with pytest.raises(ValueError, match=r"updates_per_step \(4\) must be a multiple of"):
+        LearnerConfig(updates_per_step=4, policy_delay=3)
+    with pytest.raises(ValueError, match="policy_delay"):
+        LearnerConfig(policy_delay=0)

@@ -60,6 +60,10 @@ class LearnerConfig:
       noise_spread: env ``e`` of ``N`` explores with the noise scale times
         ``1 + noise_spread (2 e / (N - 1) - 1)``, evenly spread around the scale (mean
         unchanged); 0 gives every env the same scale (the thesis's).
+      policy_delay: TD3's delayed policy updates: of each ``policy_delay`` gradient steps,
+        all update the critic and only the last updates the actor and the targets (on that
+        step's minibatch); ``updates_per_step`` must be a multiple of it. 1 updates all
+        three every step (Algorithm 1).
     """
 
     actor_lr: float = 1e-3
@@ -83,6 +87,7 @@ class LearnerConfig:
     twin_critic: bool = False
     n_step: int = 1
     noise_spread: float = 0.0
+    policy_delay: int = 1
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -109,10 +114,16 @@ class LearnerConfig:
             "actor_final_scale": self.actor_final_scale > 0,
             "n_step": self.n_step >= 1,
             "noise_spread": 0 <= self.noise_spread <= 1,
+            "policy_delay": self.policy_delay >= 1,
         }
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"learner.{name} has an invalid value: {getattr(self, name)!r}")
+        if self.updates_per_step % self.policy_delay:
+            raise ValueError(
+                f"learner.updates_per_step ({self.updates_per_step}) must be a multiple of "
+                f"learner.policy_delay ({self.policy_delay})"
+            )
 
 
 @struct.dataclass

@@ -517,20 +517,41 @@ class Trainer:
         action = jnp.where(ls.iteration < lc.warmup_steps, random, action)
         return action, noise
 
+    def sample(self, buffer, key: jax.Array, lc: LearnerConfig):
+        """A minibatch from the replay buffer (one-step or n-step transitions) and its
+        per-sample discount (None for one-step)."""
+        with jax.named_scope("replay_sample"):
+            if lc.n_step == 1:
+                return buffer_sample(buffer, key, lc.batch_size), None
+            return buffer_sample_nstep(
+                buffer, key, lc.batch_size, lc.n_step, lc.gamma, self.config.num_envs
+            )
+
     def update_step(
         self, agent, buffer, key: jax.Array, sweep: jax.Array | None = None
     ) -> tuple[Any, dict]:
-        """One gradient step: a minibatch from the replay buffer (one-step or n-step
-        transitions), then :meth:`train.ddpg.DDPG.update`."""
+        """One gradient step: a minibatch from the replay buffer, then
+        :meth:`train.ddpg.DDPG.update`."""
         lc, ddpg = self.learner_for(sweep)
-        with jax.named_scope("replay_sample"):
-            if lc.n_step == 1:
-                batch, discount = buffer_sample(buffer, key, lc.batch_size), None
-            else:
-                batch, discount = buffer_sample_nstep(
-                    buffer, key, lc.batch_size, lc.n_step, lc.gamma, self.config.num_envs
-                )
-        return ddpg.update(agent, batch, discount)
+        return ddpg.update(agent, *self.sample(buffer, key, lc))
+
+    def update_group(
+        self, agent, buffer, keys: jax.Array, sweep: jax.Array | None = None
+    ) -> tuple[Any, dict]:
+        """``policy_delay`` gradient steps (one per key) with TD3's delayed policy update:
+        the first ``policy_delay - 1`` update only the critic, the last is a whole
+        :meth:`update_step` (critic, actor, targets). Losses are the group's means."""
+        lc, ddpg = self.learner_for(sweep)
+
+        def critic_step(agent, key):
+            batch, discount = self.sample(buffer, key, lc)
+            with jax.named_scope("critic_update"):
+                return ddpg.update_critic(agent, batch, discount)
+
+        agent, critic_losses = jax.lax.scan(critic_step, agent, keys[:-1])
+        agent, losses = self.update_step(agent, buffer, keys[-1], sweep)
+        losses["loss/critic"] = jnp.mean(jnp.append(critic_losses, losses["loss/critic"]))
+        return agent, losses
 
     def iteration(self, ls: LoopState, _=None) -> tuple[LoopState, dict]:
         rng, k_act, k_upd = jax.random.split(ls.rng, 3)
@@ -576,9 +597,16 @@ class Trainer:
         )
 
         keys = jax.random.split(k_upd, self.learner.updates_per_step)
-        new_agent, losses = jax.lax.scan(
-            lambda agent, key: self.update_step(agent, buffer, key, ls.sweep), ls.agent, keys
-        )
+        delay = self.learner.policy_delay
+        if delay == 1:
+            new_agent, losses = jax.lax.scan(
+                lambda agent, key: self.update_step(agent, buffer, key, ls.sweep), ls.agent, keys
+            )
+        else:
+            groups = keys.reshape((keys.shape[0] // delay, delay) + keys.shape[1:])
+            new_agent, losses = jax.lax.scan(
+                lambda agent, ks: self.update_group(agent, buffer, ks, ls.sweep), ls.agent, groups
+            )
         agent = jax.tree.map(lambda n, o: jnp.where(learn, n, o), new_agent, ls.agent)
         stats["loss/critic"] = jnp.mean(losses["loss/critic"]) if keys.shape[0] else jnp.zeros(())
         stats["loss/actor"] = jnp.mean(losses["loss/actor"]) if keys.shape[0] else jnp.zeros(())
