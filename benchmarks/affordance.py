@@ -261,15 +261,12 @@ def cut_off(run_dir: str) -> int | None:
     """The last logged step of a training run stopped before its total steps (by
     ``--max_seconds`` or cut off) and not because it had solved the task; None for a
     finished run or where nothing was logged."""
-    import json
-
-    from train.result import read_rows
+    from train.result import read_config, read_rows
 
     rows = read_rows(run_dir)
     if not rows or rows[-1].get("stopped_by") == "solved":
         return None
-    with open(os.path.join(run_dir, "config.json")) as f:
-        total = json.load(f)["train"]["total_steps"]
+    total = read_config(run_dir)["train"]["total_steps"]
     return rows[-1]["step"] if rows[-1]["step"] < total else None
 
 

@@ -38,6 +38,7 @@ import time
 import numpy as np
 
 from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
+from train.result import read_config
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -130,7 +131,7 @@ def item_training(out: str, budget: dict, run_dir: str) -> dict:
     seconds = train(run_dir, ["--env", "reacher2d", *budget["reacher"]])
     _keep_logs(run_dir, out)
     rows = _rows(run_dir)
-    config = json.load(open(os.path.join(run_dir, "config.json")))
+    config = read_config(run_dir)
     runs = config["train"]["seeds"]
     highest = max(float(np.max(r["max_energy"])) for r in rows)
     e_max = float(config["tank"].get("e_max", envs.spec("reacher2d").tank.e_max))
@@ -281,7 +282,7 @@ def item_power(out: str, budget: dict, run_dir: str) -> dict:
     seconds = train(run_dir, flags + budget["power"])
     _keep_logs(run_dir, out)
     rows = _rows(run_dir)
-    config = json.load(open(os.path.join(run_dir, "config.json")))
+    config = read_config(run_dir)
     seeds = config["train"]["seeds"]
     runs = 2 * seeds
     import envs

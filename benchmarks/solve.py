@@ -24,7 +24,7 @@ import threading
 import time
 
 from benchmarks.common import summarize_result, write_json
-from train.result import read_outcome
+from train.result import read_config, read_outcome
 
 
 def start(
@@ -142,7 +142,7 @@ def finish(run: dict) -> dict:
         result["error"] = output[-2000:]
         return result
     rows = [json.loads(x) for x in open(os.path.join(keep, "metrics.jsonl"))]
-    config = json.load(open(os.path.join(keep, "config.json")))["train"]
+    config = read_config(keep)["train"]
     result.update(
         summarize(
             rows,

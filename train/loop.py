@@ -305,10 +305,9 @@ class Trainer:
         """The trainer of a run directory's saved ``config.json``, with ``train`` replacing
         some of its :class:`TrainConfig` values (e.g. ``eval_envs``) and ``env`` some of its
         task settings (e.g. ``num_obstacles``)."""
-        import json
+        from train.result import read_config
 
-        with open(os.path.join(run_dir, "config.json")) as f:
-            saved = json.load(f)
+        saved = read_config(run_dir)
         learner = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["learner"].items()}
         return cls(
             TrainConfig(**{**saved["train"], **train}),
@@ -597,16 +596,17 @@ class Trainer:
         )
 
         keys = jax.random.split(k_upd, self.learner.updates_per_step)
+        # With a policy delay each scan step is a group of gradient steps (update_group).
         delay = self.learner.policy_delay
-        if delay == 1:
-            new_agent, losses = jax.lax.scan(
-                lambda agent, key: self.update_step(agent, buffer, key, ls.sweep), ls.agent, keys
+        step, xs = self.update_step, keys
+        if delay > 1:
+            step, xs = (
+                self.update_group,
+                keys.reshape((keys.shape[0] // delay, delay) + keys.shape[1:]),
             )
-        else:
-            groups = keys.reshape((keys.shape[0] // delay, delay) + keys.shape[1:])
-            new_agent, losses = jax.lax.scan(
-                lambda agent, ks: self.update_group(agent, buffer, ks, ls.sweep), ls.agent, groups
-            )
+        new_agent, losses = jax.lax.scan(
+            lambda agent, x: step(agent, buffer, x, ls.sweep), ls.agent, xs
+        )
         agent = jax.tree.map(lambda n, o: jnp.where(learn, n, o), new_agent, ls.agent)
         stats["loss/critic"] = jnp.mean(losses["loss/critic"]) if keys.shape[0] else jnp.zeros(())
         stats["loss/actor"] = jnp.mean(losses["loss/actor"]) if keys.shape[0] else jnp.zeros(())

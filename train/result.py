@@ -61,6 +61,13 @@ def read_rows(run_dir: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def read_config(run_dir: str) -> dict:
+    """The run's saved ``config.json`` (its ``train``, ``learner``, ``tank`` and ``env``
+    settings)."""
+    with open(os.path.join(run_dir, "config.json")) as f:
+        return json.load(f)
+
+
 def read_outcome(run_dir: str) -> str | None:
     """What ended the run (one of :data:`STOP_REASONS`), or None if it did not finish."""
     for r in reversed(read_rows(run_dir)):
