@@ -18,6 +18,8 @@ import tempfile
 
 import numpy as np
 
+from train.result import read_rows
+
 DEFAULT = ["--env", "reacher2d", "--total_steps", "1228800", "--eval_every", "0"]
 
 
@@ -27,7 +29,7 @@ def _run(out: str, flags: list[str]) -> dict:
     cmd = [sys.executable, "-m", "train.cli", "train", "--out", out, "--quiet"]
     cmd += ["--compile_cache", "off", *flags]
     subprocess.run(cmd, check=True)
-    rows = [json.loads(line) for line in open(os.path.join(out, "metrics.jsonl"))]
+    rows = read_rows(out)
     later = rows[1:] or rows
     steps = sum(r["env_steps_per_second"] * r["chunk_seconds"] for r in later)
     return {"env_steps_per_second": steps / sum(r["chunk_seconds"] for r in later)}

@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
-from train.result import read_config
+from train.result import read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -92,10 +92,6 @@ def train(run_dir: str, flags: list[str]) -> float:
     return time.time() - t0
 
 
-def _rows(run_dir: str) -> list[dict]:
-    return [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
-
-
 def _per_run(value, runs: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, np.float64), (runs,))
 
@@ -130,7 +126,7 @@ def item_training(out: str, budget: dict, run_dir: str) -> dict:
 
     seconds = train(run_dir, ["--env", "reacher2d", *budget["reacher"]])
     _keep_logs(run_dir, out)
-    rows = _rows(run_dir)
+    rows = read_rows(run_dir)
     config = read_config(run_dir)
     runs = config["train"]["seeds"]
     highest = max(float(np.max(r["max_energy"])) for r in rows)
@@ -281,7 +277,7 @@ def item_power(out: str, budget: dict, run_dir: str) -> dict:
     flags = ["--env", "reacher2d", "--sweep", "k=8,1000", "--env.omega_max", "0"]
     seconds = train(run_dir, flags + budget["power"])
     _keep_logs(run_dir, out)
-    rows = _rows(run_dir)
+    rows = read_rows(run_dir)
     config = read_config(run_dir)
     seeds = config["train"]["seeds"]
     runs = 2 * seeds

@@ -24,7 +24,7 @@ import threading
 import time
 
 from benchmarks.common import summarize_result, write_json
-from train.result import read_config, read_outcome
+from train.result import read_config, read_outcome, read_rows
 
 
 def start(
@@ -141,7 +141,7 @@ def finish(run: dict) -> dict:
     if proc.returncode != 0:
         result["error"] = output[-2000:]
         return result
-    rows = [json.loads(x) for x in open(os.path.join(keep, "metrics.jsonl"))]
+    rows = read_rows(keep)
     config = read_config(keep)["train"]
     result.update(
         summarize(

@@ -36,7 +36,7 @@ from train.recipes import (
     fit_intervals,
     recipe,
 )
-from train.result import SolveTracker
+from train.result import SolveTracker, read_rows
 
 # What `nebjax train` writes into a run directory (a fresh run over an old one removes these).
 RUN_OUTPUTS = (
@@ -169,7 +169,7 @@ def _write_metrics(run_dir: str, rows: list[dict]) -> None:
     with open(os.path.join(run_dir, "metrics.jsonl"), "a") as f:
         for r in rows:
             f.write(json.dumps(r) + "\n")
-    all_rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    all_rows = read_rows(run_dir)
     keys = sorted({k for r in all_rows for k in r})
     tmp = os.path.join(run_dir, "metrics.csv.tmp")
     with open(tmp, "w", newline="") as f:

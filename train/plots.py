@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 
 import matplotlib
@@ -12,9 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from train.result import read_rows  # noqa: E402
+
 
 def training_plots(run_dir: str, emax: float) -> None:
-    rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    rows = read_rows(run_dir)
     step = np.array([r["step"] for r in rows])
     ret = np.array([np.mean(r["return"]) for r in rows])
     fig, ax = plt.subplots(figsize=(6, 3.5))
