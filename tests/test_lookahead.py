@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 import envs
 from envs.base import MjxEnv
 from nebjax import TankConfig
-from nebjax.passivity import lookahead_scales
+from nebjax.passivity import LOOKAHEAD_SAFETY, lookahead_passivity, lookahead_scales
 from nebjax.wrapper import NEBWrapper, check_lookahead_actuators, with_tank
 
 N_ENVS, STEPS = 4, 10
@@ -181,6 +181,11 @@ def test_non_finite_actions_empty_the_tank_to_exactly_zero():
     # As today, the threshold layer empties the tank too (to -E_t with two NaN components).
     th = _run("threshold", inputs)
     assert np.all(th[2].info["tank"].energy[:3, 3] <= 0)
+    # Neither layer lets a non-finite command reach the physics: its components are zero.
+    ctrl = th[2].pipeline_state.ctrl[:3, 3]
+    np.testing.assert_array_equal(ctrl[~np.isfinite(noise[:3, 3])], 0.0)
+    for leaf in (th[2].pipeline_state.qpos, th[2].pipeline_state.qvel):
+        assert np.all(np.isfinite(leaf))
 
 
 def test_lookahead_scales_are_the_linear_and_quadratic_estimates():
@@ -188,6 +193,28 @@ def test_lookahead_scales_are_the_linear_and_quadratic_estimates():
     np.testing.assert_allclose(scales, [np.sqrt(0.99 / 4), 0.99 / 4], rtol=1e-6)
     np.testing.assert_array_equal(lookahead_scales(jnp.float32(1.0), jnp.float32(0.0)), 1.0)
     np.testing.assert_array_equal(lookahead_scales(jnp.float32(-1.0), jnp.float32(2.0)), 0.0)
+
+
+@pytest.mark.parametrize("power", [1, 2])
+def test_lookahead_takes_the_largest_admissible_scale(power):
+    """With ``E_out(alpha) = c alpha^power`` (linear, or quadratic like braking), the layer
+    returns the full action if it fits, else ``rho ** (1 / power)``, the largest of its
+    candidates that fits (``rho = 0.99 E / E_out(A)``), else zero control."""
+    command = jnp.array([0.6, -0.8], jnp.float32)
+
+    def simulate(ctrl):
+        e_out = 2.0 * jnp.sum(jnp.abs(ctrl) ** power)
+        return {"ctrl": ctrl, "e_out": e_out}, e_out
+
+    e_full = float(jax.jit(simulate)(command)[1])  # a level of exactly E_out(A) admits A
+    energy = np.array([10.0, e_full, 0.5 * e_full, 0.05 * e_full, 0.0, np.nan], np.float32)
+    alpha, out = jax.jit(jax.vmap(lambda e: lookahead_passivity(simulate, command, e)))(energy)
+    rho = LOOKAHEAD_SAFETY * energy[2:4] / e_full
+    want = np.concatenate([[1.0, 1.0], rho ** (1.0 / power), [0.0, 0.0]]).astype(np.float32)
+    np.testing.assert_allclose(alpha, want, rtol=1e-6)
+    assert np.all(np.asarray(out["e_out"])[:5] <= energy[:5])
+    np.testing.assert_allclose(out["ctrl"], alpha[:, None] * np.asarray(command), rtol=1e-6)
+    np.testing.assert_array_equal(out["ctrl"][4:], 0.0)
 
 
 def test_passivity_field_is_validated_and_static():

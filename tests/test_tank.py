@@ -204,16 +204,36 @@ def test_float64_matches_reference_tightly():
                 state = tank_init(config, N_ACT, dtype=jnp.float64)
 
 
-def test_float32_clip_holds_at_the_limit():
+@pytest.mark.parametrize("e_max", [10.0, 37.3])
+def test_float32_clip_holds_at_the_limit(e_max):
     """E + (Emax - E) can round above Emax in float32; the update must not."""
-    config = TankConfig(e0=1.0, e_max=10.0, feeding_coefficient=1e6, braking_coefficient=0.0)
-    levels = np.nextafter(np.float32(10.0), np.float32(0.0)) - np.arange(256, dtype=np.float32)
-    levels = np.concatenate([levels, np.float32(10) * np.random.default_rng(1).random(256)])
-    state = jax.vmap(lambda e: tank_init(config, 1).replace(energy=e))(levels.astype(np.float32))
+    top = np.float32(e_max)
+    config = TankConfig(e0=1.0, e_max=e_max, feeding_coefficient=1e6, braking_coefficient=0.0)
+    rng = np.random.default_rng(1)
+    levels = np.nextafter(top, np.float32(0.0)) - np.arange(256, dtype=np.float32)
+    levels = np.concatenate([levels, top * rng.random(4096).astype(np.float32)])
+    levels = levels[levels > 0].astype(np.float32)
+    # The levels at which a fill to the brim rounds past Emax: 37.3's float32 has an odd
+    # last mantissa bit and has them (10.0 has none), so this test fails without the clip.
+    overshoot = levels + (top - levels) > top
+    assert overshoot.any() == (e_max == 37.3)
+    state = jax.vmap(lambda e: tank_init(config, 1).replace(energy=e))(levels)
     zeros = jnp.zeros((levels.size, 1))
     out = jax.jit(jax.vmap(lambda s, t: tank_step(config, s, t, t, t, 1.0, 0.0)))(state, zeros)
-    assert np.all(np.asarray(out.energy) <= np.float32(10.0))
-    assert np.any(np.asarray(out.energy) == np.float32(10.0))
+    energy = np.asarray(out.energy)
+    assert np.all(energy <= top) and np.all(np.asarray(out.max_energy) <= top)
+    np.testing.assert_array_equal(energy[overshoot], top)
+
+
+def test_passivity_layer_on_edge_levels():
+    """Subnormal, zero, negative zero and NaN levels decouple; the smallest normal does not."""
+    tiny = np.finfo(np.float32).tiny
+    levels = np.array([1e-45, 1e-40, tiny / 2, 0.0, -0.0, -1.0, np.nan, tiny, 1.0], np.float32)
+    empty = np.array([True] * 7 + [False] * 2)
+    action = np.tile(np.array([0.3, -2.0, 5.0], np.float32), (levels.size, 1))
+    out = np.asarray(jax.jit(jax.vmap(passivity_layer))(action, levels))
+    assert np.all(out[empty] == 0) and not np.any(np.signbit(out[empty]))
+    np.testing.assert_array_equal(out[~empty], action[~empty])
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
@@ -251,7 +271,7 @@ def test_non_finite_joint_position_empties_the_tank(bad, which, torque):
 
 def test_nan_potential_gives_no_energy_in():
     config = TankConfig()
-    out = tank_step(
+    out = jax.jit(tank_step)(
         config, tank_init(config, 1), jnp.zeros(1), jnp.zeros(1), jnp.zeros(1), jnp.nan, 0.0
     )
     assert float(out.energy_in) == 0 and np.isfinite(float(out.energy))
@@ -273,7 +293,9 @@ def test_motoring_energy_equals_torque_times_displacement_on_a_moving_trajectory
 
 
 def test_zero_motion_counts_as_braking():
-    out = energy_out(jnp.array([0.7, -0.7]), jnp.zeros(2), jnp.zeros(2), jnp.array([1.0, 3.0]))
+    out = jax.jit(jax.vmap(energy_out))(
+        jnp.array([[0.7], [-0.7]]), jnp.zeros((2, 1)), jnp.zeros((2, 1)), jnp.array([1.0, 3.0])
+    )[:, 0]
     np.testing.assert_allclose(out, [0.49, 3 * 0.49], rtol=1e-6)
 
 
@@ -285,14 +307,13 @@ def test_unbounded_tank_and_pure_depletion():
         level_reference="e0",
         level_reward_weight=30.0,
     )
-    s = tank_step(
-        inf_tank, tank_init(inf_tank, 1), jnp.zeros(1), jnp.zeros(1), jnp.zeros(1), 5.0, 0.0
-    )
+    step = jax.jit(tank_step)
+    s = step(inf_tank, tank_init(inf_tank, 1), jnp.zeros(1), jnp.zeros(1), jnp.zeros(1), 5.0, 0.0)
     assert float(s.energy) == pytest.approx(40.0 + 150.0)
     pure = TankConfig(e0=1.0, e_max=math.inf, feeding_coefficient=0.0)
     s = tank_init(pure, 1)
     for _ in range(3):
-        s = tank_step(pure, s, jnp.ones(1) * 0.5, jnp.zeros(1), jnp.zeros(1), 100.0, 0.0)
+        s = step(pure, s, jnp.ones(1) * 0.5, jnp.zeros(1), jnp.zeros(1), 100.0, 0.0)
     assert float(s.total_energy_in) == 0.0
     assert float(s.energy) == pytest.approx(1.0 - 3 * 0.25)
 
@@ -384,13 +405,17 @@ def test_stack_configs_rejects_mismatched_shapes_and_statics():
     assert stacked.braking_coefficient.shape == (2, 3)
 
 
-def test_grad_through_the_tank_is_finite():
-    config = TankConfig()
-    g = jax.grad(
-        lambda tau: (
-            tank_step(
-                config, tank_init(config, 2), tau, jnp.zeros(2), jnp.full(2, 0.1), 1.0, 0.8
-            ).energy
+def test_grad_through_the_tank_is_the_analytic_one():
+    """dE_{t+1}/dtau: -dq on the motoring joint, -2 m tau on the braking one (the energy in,
+    K (V_t - V_{t+1}) = 3, fits under Emax, so it adds no dependence on tau)."""
+    config = TankConfig()  # E0 7, Emax 10, K 15, m 1
+    g = jax.jit(
+        jax.grad(
+            lambda tau: (
+                tank_step(
+                    config, tank_init(config, 2), tau, jnp.zeros(2), jnp.full(2, 0.1), 1.0, 0.8
+                ).energy
+            )
         )
     )(jnp.array([0.5, -0.5]))
-    assert np.all(np.isfinite(np.asarray(g)))
+    np.testing.assert_allclose(g, [-0.1, -2 * 1.0 * -0.5], rtol=1e-5)
