@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from brax.envs.base import State
 
 from envs.base import MjxEnv
 from nebjax import TankConfig
-from nebjax.wrapper import NEBWrapper
+from nebjax.wrapper import NEBWrapper, actuated_qpos_addresses
 
 XML = """
 <mujoco>
@@ -61,3 +62,25 @@ def test_energy_out_uses_the_joint_torque(gear):
     expected = np.where(tau * dq > 0, tau * dq, 1.0 * tau**2)
     np.testing.assert_allclose(e_out, expected, rtol=1e-5, atol=1e-9)
     assert (tau * dq > 0).any() and (tau * dq <= 0).any()  # both branches
+
+
+def test_actuated_qpos_addresses_follow_each_joints_qpos_address():
+    """A free joint (7 qpos) and a ball (4) ahead of the actuated joints, and actuators listed
+    in another order than their joints: joint ids and qpos addresses differ."""
+    model = mujoco.MjModel.from_xml_string("""
+<mujoco>
+  <worldbody>
+    <body name="base"><freejoint/><geom size="0.1"/>
+      <body name="b1"><joint name="ball" type="ball"/><geom size="0.1"/>
+        <body name="b2"><joint name="hinge" type="hinge"/><geom size="0.1"/>
+          <body name="b3"><joint name="slide" type="slide"/><geom size="0.1"/></body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="slide"/><motor joint="hinge"/></actuator>
+</mujoco>
+""")
+    want = [model.joint("slide").qposadr[0], model.joint("hinge").qposadr[0]]
+    assert want == [12, 11]  # 7 (free) + 4 (ball), then the hinge's one
+    np.testing.assert_array_equal(actuated_qpos_addresses(model), want)
