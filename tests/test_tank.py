@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import nebjax.feeding
 from nebjax import (
     LinearFeeding,
     SaturatingFeeding,
@@ -122,7 +123,18 @@ def test_isp_no_energy_in_when_moving_away(config, frac, tau, q0, q1, v0, rise):
     assert np.all(np.asarray(after.energy_in) == 0)
 
 
-@pytest.mark.parametrize("feeding", [LinearFeeding(), SaturatingFeeding(0.7)])
+SHIPPED_FEEDINGS = [LinearFeeding(), SaturatingFeeding(0.7)]
+
+
+def test_every_feeding_class_is_in_the_isp_test():
+    """A feeding function added to nebjax.feeding must join SHIPPED_FEEDINGS below."""
+    classes = {
+        c for n, c in vars(nebjax.feeding).items() if isinstance(c, type) and n.endswith("Feeding")
+    }
+    assert classes == {type(f) for f in SHIPPED_FEEDINGS}
+
+
+@pytest.mark.parametrize("feeding", SHIPPED_FEEDINGS)
 @given(data=st.data())
 def test_isp_holds_for_every_shipped_feeding(feeding, data):
     config = TankConfig(feeding_coefficient=15.0, feeding=feeding)
