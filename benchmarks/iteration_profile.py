@@ -12,8 +12,11 @@ otherwise):
    ``jax.profiler.trace``. Each XLA op the trace records is attributed to the phase whose
    ``jax.named_scope`` (set in :mod:`train.loop` and :mod:`train.ddpg`) its HLO metadata
    names, read from the compiled program's text; the op times are summed per phase. Ops
-   outside every phase (stats, loop control, copies) are ``other``; control-flow ops
-   (``while``, ``conditional``, ``call``), which only contain others, are not counted.
+   outside every phase (stats, loop control, and the copies XLA adds, which carry no
+   metadata) are ``other``; control-flow ops (``while``, ``conditional``, ``call``), which
+   only contain others, are not counted. The profiler keeps a bounded number of events
+   (about a million): when the counted ops span much less than the traced call, the run
+   warns that the trace was cut (lower ``--iterations``).
 
 ::
 
@@ -54,7 +57,8 @@ PHASES = (
     "explore",
 )
 _CONTROL = ("while", "conditional", "call")
-_INSTRUCTION = re.compile(r'^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=.*?metadata=\{[^}]*op_name="([^"]*)"')
+_INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=")
+_OP_NAME = re.compile(r'metadata=\{[^}]*op_name="([^"]*)"')
 
 
 def phase_of(op_name: str) -> str:
@@ -67,12 +71,14 @@ def phase_of(op_name: str) -> str:
 
 
 def op_phases(hlo_text: str) -> dict[str, str]:
-    """HLO instruction name -> phase, from a compiled program's text."""
+    """HLO instruction name -> phase, from a compiled program's text. Instructions that XLA
+    added without an ``op_name`` (copies between loop iterations, for one) are ``other``."""
     out = {}
     for line in hlo_text.splitlines():
         m = _INSTRUCTION.match(line)
         if m:
-            out[m.group(1)] = phase_of(m.group(2))
+            name = _OP_NAME.search(line)
+            out[m.group(1)] = phase_of(name.group(1)) if name else "other"
     return out
 
 
@@ -93,6 +99,7 @@ def phase_times(events: list[dict], phases: dict[str, str], module: str | None =
     pids = _device_pids(events)
     totals: dict[str, float] = {}
     counted = 0
+    first, last = float("inf"), float("-inf")
     for e in events:
         if e.get("ph") != "X" or (pids is not None and e.get("pid") not in pids):
             continue
@@ -102,9 +109,15 @@ def phase_times(events: list[dict], phases: dict[str, str], module: str | None =
             continue
         if module and args.get("hlo_module") not in (None, module):
             continue
-        totals[phases[op]] = totals.get(phases[op], 0.0) + float(e.get("dur", 0.0)) * 1e-6
+        dur = float(e.get("dur", 0.0))
+        totals[phases[op]] = totals.get(phases[op], 0.0) + dur * 1e-6
         counted += 1
-    return {"seconds": totals, "ops_counted": counted}
+        ts = float(e.get("ts", 0.0))
+        first, last = min(first, ts), max(last, ts + dur)
+    # From the first counted op's start to the last one's end: far below the traced call's
+    # wall-clock, the trace lost events (the profiler keeps a bounded number).
+    span = (last - first) * 1e-6 if counted else 0.0
+    return {"seconds": totals, "ops_counted": counted, "span_seconds": span}
 
 
 def load_trace(trace_dir: str) -> list[dict]:
@@ -182,7 +195,9 @@ def iteration_breakdown(trainer, trace_dir: str) -> dict:
     state = jax.block_until_ready(compiled(state)[0])
     wall = time.perf_counter() - t0  # untraced
     with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        t0 = time.perf_counter()
         state = jax.block_until_ready(compiled(state)[0])
+        traced_wall = time.perf_counter() - t0
     found = phase_times(load_trace(trace_dir), phases)
     total = sum(found["seconds"].values())
     c, lc = trainer.config, trainer.learner
@@ -198,6 +213,9 @@ def iteration_breakdown(trainer, trace_dir: str) -> dict:
         "phase_share": {k: v / total for k, v in found["seconds"].items()} if total else {},
         # Op time over wall time: far below 1 on a GPU means the trace missed kernels.
         "attributed_over_wall": total / wall,
+        # The traced call (slower than the untraced one) and how much of it the ops span.
+        "traced_wall_seconds": traced_wall,
+        "trace_span_seconds": found["span_seconds"],
         "trace_dir": trace_dir,
     }
 
@@ -269,7 +287,13 @@ def main(argv=None) -> int:
     )
     for k, v in sorted(b["phase_share"].items(), key=lambda kv: -kv[1]):
         print(f"  {k:14s} {100 * v:5.1f}%")
-    if b["attributed_over_wall"] < 0.5:
+    if b["trace_span_seconds"] < 0.8 * b["traced_wall_seconds"]:
+        print(
+            f"warning: the trace's ops span {b['trace_span_seconds']:.2f} s of the traced "
+            f"chunk's {b['traced_wall_seconds']:.2f} s: the profiler dropped events (it keeps "
+            "a bounded number); the shares above describe only the start. Lower --iterations"
+        )
+    elif b["attributed_over_wall"] < 0.5:
         print(
             f"warning: the trace's ops cover {100 * b['attributed_over_wall']:.0f}% of the "
             "chunk's wall-clock; the shares above describe only those ops"

@@ -47,8 +47,8 @@ def test_phase_times_skips_control_flow_and_other_processes():
         {"ph": "M", "name": "process_name", "pid": 7, "args": {"name": "/device:GPU:0"}},
         {"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/host:CPU"}},
         {"ph": "X", "pid": 7, "name": "while.1", "dur": 1000.0, "args": {"hlo_op": "while.1"}},
-        {"ph": "X", "pid": 7, "name": "k", "dur": 10.0, "args": {"hlo_op": "fusion.2"}},
-        {"ph": "X", "pid": 7, "name": "dot.3", "dur": 30.0},
+        {"ph": "X", "pid": 7, "name": "k", "ts": 5.0, "dur": 10.0, "args": {"hlo_op": "fusion.2"}},
+        {"ph": "X", "pid": 7, "name": "dot.3", "ts": 40.0, "dur": 30.0},
         {"ph": "X", "pid": 1, "name": "host", "dur": 500.0, "args": {"hlo_op": "fusion.2"}},
     ]
     found = ip.phase_times(events, phases)
@@ -56,3 +56,18 @@ def test_phase_times_skips_control_flow_and_other_processes():
     assert abs(found["seconds"]["env_step"] - 10e-6) < 1e-12
     assert abs(found["seconds"]["actor_update"] - 30e-6) < 1e-12
     assert "other" not in found["seconds"]
+    # From the first counted op's start (5 us) to the last one's end (70 us).
+    assert abs(found["span_seconds"] - 65e-6) < 1e-12
+
+
+def test_instructions_without_metadata_are_other():
+    hlo = """
+  %fusion.2 = f32[4]{0} fusion(f32[4]{0} %p), metadata={op_name="jit(chunk)/env_step/sin"}
+  %copy.7 = f32[4]{0} copy(f32[4]{0} %fusion.2)
+  ROOT %dot.3 = f32[] dot(%copy.7, %copy.7), metadata={op_name="jit(f)/actor_update/dot"}
+"""
+    assert ip.op_phases(hlo) == {
+        "fusion.2": "env_step",
+        "copy.7": "other",
+        "dot.3": "actor_update",
+    }
