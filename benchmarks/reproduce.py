@@ -456,6 +456,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     items = parse_only(p, args.only, ITEMS, "items")
     budget = BUDGETS[args.budget]
+    for flag, folder in (("--out", args.out), ("--work", args.work)):
+        if os.path.exists(folder) and not os.path.isdir(folder):
+            p.error(f"{flag} {folder} is a file, not a folder")
     os.makedirs(args.out, exist_ok=True)
     results = {}
     for item in ITEMS:  # earlier results stay in the report

@@ -113,6 +113,27 @@ def cpu_solve_estimate(result: dict, profile: str) -> dict:
     }
 
 
+def keep_previous(path: str) -> str:
+    """Move an earlier result file aside, to ``previous/<name>-<its start>.json`` beside it,
+    so that a new run of the suite does not erase it; returns where it went."""
+    try:
+        with open(path) as f:
+            started = json.load(f).get("started") or ""
+    except (OSError, ValueError):
+        started = ""
+    stamp = started[:16].replace(":", "-") or time.strftime(
+        "%Y-%m-%dT%H-%M", time.gmtime(os.path.getmtime(path))
+    )
+    folder = os.path.join(os.path.dirname(path), "previous")
+    os.makedirs(folder, exist_ok=True)
+    name = os.path.splitext(os.path.basename(path))[0]
+    target, i = os.path.join(folder, f"{name}-{stamp}.json"), 1
+    while os.path.exists(target):
+        target, i = os.path.join(folder, f"{name}-{stamp}-{i}.json"), i + 1
+    os.replace(path, target)
+    return target
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="nebjax bench", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="folder for <device>.json and the plot")
@@ -144,6 +165,12 @@ def main(argv=None) -> int:
     sections = args.sections.split(",")
     if bad := [s for s in sections if s not in SECTIONS]:
         p.error(f"--sections: unknown {bad}; known: {list(SECTIONS)}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        p.error(f"--out {args.out} is a file, not a folder")
+    if not args.budget_seconds > 0:
+        p.error(f"--budget_seconds must be > 0, got {args.budget_seconds}")
+    if args.solve_seconds is not None and not args.solve_seconds > 0:
+        p.error(f"--solve_seconds must be > 0, got {args.solve_seconds}")
     t_start = time.time()
     # Grow device memory on demand: the time-to-solve subprocess needs its share of the device.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
@@ -161,6 +188,8 @@ def main(argv=None) -> int:
         p.error("--profile gpu: no accelerator is visible to JAX here; use --profile cpu")
     path = os.path.join(args.out, f"{info['slug']}.json")
     previous = {}
+    if not args.update and os.path.exists(path):
+        print(f"the earlier {path} is kept as {keep_previous(path)}", flush=True)
     if args.update and os.path.exists(path):
         previous = json.load(open(path))
         if "command" in previous:  # a file from before per-command records

@@ -75,11 +75,29 @@ def test_time_to_solve_runs_while_the_other_programs_compile(tmp_path, monkeypat
     assert (tmp_path / f"{r['slug']}-solve-reacher2d" / "metrics.jsonl").exists()
 
 
-def test_bad_suite_flags_are_named():
-    with pytest.raises(SystemExit):
-        suite.main(["--out", "/tmp/x", "--sections", "throughput,speed"])
-    with pytest.raises(SystemExit):
-        suite.main(["--out", "/tmp/x", "--env", "nope"])
+def test_bad_suite_flags_are_named(capsys, tmp_path):
+    out = str(tmp_path / "x")
+    cases = {
+        "--sections: unknown ['speed']": ["--sections", "throughput,speed"],
+        "--env: unknown env 'nope'": ["--env", "nope"],
+        "--budget_seconds must be > 0, got -5.0": ["--budget_seconds", "-5"],
+        "--solve_seconds must be > 0, got nan": ["--solve_seconds", "nan"],
+    }
+    for message, flags in cases.items():
+        with pytest.raises(SystemExit):
+            suite.main(["--out", out, *flags])
+        assert message in capsys.readouterr().err
+    assert not os.path.exists(out)
+
+
+def test_an_earlier_result_is_kept_not_overwritten(tmp_path):
+    path = tmp_path / "cpu-2core.json"
+    path.write_text(json.dumps({"started": "2026-12-14T05:45:10Z", "mine": 1}))
+    kept = suite.keep_previous(str(path))
+    assert kept == str(tmp_path / "previous" / "cpu-2core-2026-12-14T05-45.json")
+    assert json.loads(open(kept).read())["mine"] == 1 and not path.exists()
+    path.write_text(json.dumps({"started": "2026-12-14T05:45:59Z"}))  # same minute: a new name
+    assert suite.keep_previous(str(path)).endswith("cpu-2core-2026-12-14T05-45-1.json")
 
 
 def test_gpu_profile_refuses_a_cpu_only_machine(tmp_path):

@@ -240,3 +240,91 @@ def test_recipe_noise_decays_within_the_run():
     r = RECIPES["reacher2d"]
     iterations = r["train"]["total_steps"] // r["train"]["num_envs"]
     assert 0 < r["learner"]["noise_decay_steps"] <= iterations
+
+
+def test_an_out_that_is_a_file_is_refused_by_every_command(tmp_path):
+    from benchmarks import reproduce, suite
+
+    (tmp_path / "f").write_text("mine")
+    with pytest.raises(SystemExit, match="--out .*f is a file, not a folder"):
+        cli.main(["train", "--out", str(tmp_path / "f")])
+    for main in (suite.main, reproduce.main):  # argparse errors: exit code 2
+        with pytest.raises(SystemExit):
+            main(["--out", str(tmp_path / "f")])
+    assert (tmp_path / "f").read_text() == "mine"
+
+
+def test_bad_values_of_the_command_s_own_flags_are_named(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="--env: unknown env 'bogus'"):
+        cli.main(["train", "--env", "bogus", "--help"])
+    for n in ("0", "-1"):
+        with pytest.raises(SystemExit, match="--devices must be >= 1"):
+            cli.main(["train", "--devices", n, "--out", str(tmp_path / "r")])
+    with pytest.raises(SystemExit, match="--resume .* --out .* give one of them"):
+        cli.main(["train", "--resume", str(tmp_path / "a"), "--out", str(tmp_path / "b")])
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(SystemExit, match="--episodes must be >= 1"):
+        cli.main(["eval", str(_finished_run(tmp_path / "run")), "--episodes", "0"])
+
+
+def test_values_that_pass_a_range_check_but_mean_nothing_are_refused(tmp_path):
+    short = ["--num_envs", "8", "--total_steps", "64", "--log_every", "32"]
+    cases = {
+        "learner.actor_lr must be finite": ["--learner.actor_lr", "inf"],
+        "learner.reward_scale must be finite": ["--learner.reward_scale", "inf"],
+        r"--max_seconds must be >= 0, got nan": ["--max_seconds", "nan"],
+    }
+    for message, flags in cases.items():
+        train, learner, tank, env, _ = cli.resolve_train_flags([*short, *flags], None, "cpu")
+        with pytest.raises(SystemExit, match=message):
+            cli.build_configs(train, learner, tank, env)
+    with pytest.raises(SystemExit, match=r"--eval_every \(6400\) is longer than the run"):
+        cli.main(["train", *short, "--eval_every", "6400", "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()
+    argv = ["--num_envs", "32", "--total_steps", "1000"]  # the recipe's log_every is not set
+    train, learner, tank, env, _ = cli.resolve_train_flags(argv, None, "cpu")
+    with pytest.raises(SystemExit, match=r"--total_steps \(1000\) .* multiple of --num_envs"):
+        cli.build_configs(train, learner, tank, env)
+
+
+def _finished_run(path):
+    """A run folder as ``nebjax train`` leaves it (its config; no training needed)."""
+    argv = ["--num_envs", "8", "--total_steps", "64", "--log_every", "32", "--eval_every", "0"]
+    train, learner, tank, env, _ = cli.resolve_train_flags(argv, None, "cpu")
+    tc, lc = cli.build_configs(train, learner, tank, env)
+    os.makedirs(path / "checkpoints" / "64")
+    record = {"train": dataclasses.asdict(tc), "learner": dataclasses.asdict(lc)}
+    (path / "config.json").write_text(json.dumps({**record, "tank": {}, "env": {}}))
+    return path
+
+
+def test_resume_may_change_only_when_the_run_stops_evaluates_and_checkpoints(tmp_path):
+    run = _finished_run(tmp_path / "run")
+    before = (run / "config.json").read_text()
+    for flags, named in (
+        (["--num_envs", "16"], "--num_envs"),
+        (["--learner.buffer_capacity", "12"], "--learner.buffer_capacity"),
+        (["--learner.actor_lr", "0.5"], "--learner.actor_lr"),
+        (["--tank.k", "3"], "--tank.feeding_coefficient"),
+        (["--env.num_obstacles", "2", "--seeds", "2"], "--seeds, --env.num_obstacles"),
+    ):
+        with pytest.raises(SystemExit, match=f"{named} cannot change"):
+            cli.main(["train", "--resume", str(run), *flags])
+    assert (run / "config.json").read_text() == before  # refused before anything is written
+    saved = json.loads(before)
+    argv = ["--total_steps", "128", "--max_seconds", "60", "--eval_every", "64"]
+    argv += ["--num_envs", "8"]  # a fixed value given again as it was is no change
+    cli._check_resume_flags(saved, *cli.resolve_train_flags(argv, saved)[:4])
+
+
+def test_an_error_found_by_the_trainer_leaves_the_out_folder_as_it_was(tmp_path):
+    # n-step returns need a buffer of whole iterations: only the trainer checks that.
+    argv = ["train", "--recipe", "cpu", "--num_envs", "8", "--total_steps", "64"]
+    argv += ["--learner.buffer_capacity", "12", "--learner.n_step", "3"]
+    with pytest.raises(SystemExit, match="needs --learner.buffer_capacity"):
+        cli.main([*argv, "--out", str(tmp_path / "new")])
+    assert not (tmp_path / "new").exists()  # a corrected retry is not refused
+    _old_run(tmp_path / "run")
+    with pytest.raises(SystemExit, match="needs --learner.buffer_capacity"):
+        cli.main([*argv, "--out", str(tmp_path / "run"), "--overwrite"])
+    assert (tmp_path / "run" / "checkpoints" / "96").exists()  # --overwrite deleted nothing

@@ -259,7 +259,8 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
         "command:",
         f"  {'--out DIR':<44s}run directory (default: a new runs/<date-time>, linked from "
         "runs/latest)",
-        f"  {'--resume DIR':<44s}continue the run in DIR (flags given replace its config)",
+        f"  {'--resume DIR':<44s}continue the run in DIR (it may change only when it stops, "
+        "evaluates and checkpoints)",
         f"  {'--overwrite':<44s}replace the run already in --out DIR",
         f"  {'--devices N':<44s}use only the first N devices",
         f"  {'--recipe auto|accelerator|cpu':<44s}the recipe's form (auto: {device}, for the "
@@ -299,6 +300,46 @@ def _new_run_dir(root: str = "runs") -> str:
         os.symlink(os.path.basename(path), tmp)
         os.replace(tmp, latest)
     return path
+
+
+def _check_out_folder(path: str | None, flag: str = "--out") -> None:
+    """A folder to write into: refused where a file stands at ``path``."""
+    if path is not None and os.path.exists(path) and not os.path.isdir(path):
+        raise SystemExit(f"nebjax: error: {flag} {path} is a file, not a folder")
+
+
+# What ``--resume`` may change: when and how the run stops, evaluates and checkpoints. Every
+# other value shapes the saved state or what it means (env, envs, seeds, sweep, networks,
+# buffer, learning rates, tank, ...), so a resumed run keeps the values it was started with.
+RESUMABLE = (
+    "total_steps",
+    "max_seconds",
+    "stop_when_solved",
+    "solve_rate",
+    "solved_seeds",
+    "eval_every",
+    "eval_envs",
+    "checkpoint_every",
+    "deterministic",
+)
+
+
+def _check_resume_flags(saved: dict, train: dict, learner: dict, tank: dict, env: dict) -> None:
+    """Refuse, naming them, the flags that would change a resumed run's fixed settings."""
+    changed = [
+        f"--{k}" for k, v in train.items() if k not in RESUMABLE and saved["train"].get(k) != v
+    ]
+    for group, given in (("learner", learner), ("tank", tank), ("env", env)):
+        old = _tuples(saved[group])
+        changed += [
+            f"--{group}.{k}" for k, v in given.items() if old.get(k, v) != v or k not in old
+        ]
+    if changed:
+        raise SystemExit(
+            f"nebjax: error: --resume continues a run with the settings it was started with; "
+            f"{', '.join(changed)} cannot change (a resumed run may change only "
+            f"{', '.join('--' + k for k in RESUMABLE)}). Start a new run with --out instead"
+        )
 
 
 def _prepare_run_dir(args: argparse.Namespace) -> str:
@@ -473,63 +514,88 @@ def _cpu_cores_kept(n: int | None):
 
 
 def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
+    if args.resume and args.out and os.path.abspath(args.out) != os.path.abspath(args.resume):
+        raise SystemExit(
+            f"nebjax: error: --resume {args.resume} continues the run there and --out "
+            f"{args.out} names a new run's folder: give one of them"
+        )
     saved = _load_config(args.resume, "--resume ") if args.resume else None
     if args.help:
         env_name = dict(_pairs(rest)).get("--env", saved["train"]["env"] if saved else None)
-        print(train_help(env_name or "reacher2d", _recipe_device(args.recipe)))
+        try:
+            text = train_help(env_name or "reacher2d", _recipe_device(args.recipe))
+        except ValueError as e:
+            raise SystemExit(f"nebjax: error: --env: {e}") from None
+        print(text)
         return 0
+    if args.devices is not None and args.devices < 1:
+        raise SystemExit(f"nebjax: error: --devices must be >= 1, got {args.devices}")
+    _check_out_folder(args.out)
     device = _recipe_device(args.recipe)
     _cpu_cores(args.cpu_cores, False)  # a bad value is named before anything else
     cache = _compile_cache(args.compile_cache)
     train, learner, tank, env, notes = resolve_train_flags(rest, saved, device)
+    if saved:
+        _check_resume_flags(saved, train, learner, tank, env)
     tc, lc = build_configs(train, learner, tank, env)
-    run_dir = _prepare_run_dir(args)
-    if notes:
-        print(f"nebjax: fitted to this run's {tc.total_steps} steps: {'; '.join(notes)}")
+    if tc.eval_every > tc.total_steps:  # the user's value: fit_intervals shortens a default
+        raise SystemExit(
+            f"nebjax: error: --eval_every ({tc.eval_every}) is longer than the run "
+            f"(--total_steps {tc.total_steps}), so it would never evaluate; --eval_every 0 "
+            "turns evaluation off"
+        )
     has_cpu_form = tc.env in CPU_RECIPES
-    if not saved and has_cpu_form:
-        other = "accelerator" if device == "cpu" else "cpu"
-        print(f"nebjax: {tc.env}'s {device} recipe (--recipe {other} for the other form)")
-    record = {
-        "train": dataclasses.asdict(tc),
-        "learner": dataclasses.asdict(lc),
-        "tank": tank,
-        "env": env,
-        "recipe": saved.get("recipe") if saved else device,
-    }
-    _atomic_json(os.path.join(run_dir, "config.json"), record)
-    cores = _cpu_cores(args.cpu_cores, has_cpu_form and record["recipe"] == "cpu")
+    recipe_used = saved.get("recipe") if saved else device
+    cores = _cpu_cores(args.cpu_cores, has_cpu_form and recipe_used == "cpu")
     with _cpu_cores_kept(cores) as kept:  # before JAX starts its threads
+        t_start = _run_start()
+        _use_compile_cache(cache)
+        # The trainer's own checks (buffer layout, devices, teacher) come before the run
+        # folder is touched: a refused run leaves --out as it was.
+        trainer = _build_trainer(args, tc, lc, tank, env)
+        run_dir = _prepare_run_dir(args)
+        if notes:
+            print(f"nebjax: fitted to this run's {tc.total_steps} steps: {'; '.join(notes)}")
+        if not saved and has_cpu_form:
+            other = "accelerator" if device == "cpu" else "cpu"
+            print(f"nebjax: {tc.env}'s {device} recipe (--recipe {other} for the other form)")
         if kept is not None:
             print(f"nebjax: running on CPU core(s) {kept} (--cpu_cores all for every core)")
-        _use_compile_cache(cache)
-        return _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
+        record = {
+            "train": dataclasses.asdict(tc),
+            "learner": dataclasses.asdict(lc),
+            "tank": tank,
+            "env": env,
+            "recipe": recipe_used,
+        }
+        _atomic_json(os.path.join(run_dir, "config.json"), record)
+        return _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start)
 
 
-def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form) -> int:
-    """``nebjax train`` once its flags are checked and the run folder holds its config."""
-    import jax  # deferred: argument errors come before JAX starts
-    from tqdm import tqdm
-
-    from train import checkpoint, plots
-    from train.loop import (
-        Trainer,
-        host_stats,
-        make_mesh,
-        maybe_initialize_distributed,
-        use_deterministic_ops,
-    )
-    from train.tensorboard import TensorBoardLog, run_names
+def _build_trainer(args, tc, lc, tank, env):
+    """The run's :class:`train.loop.Trainer` (JAX starts here); its errors name the flag."""
+    from train.loop import Trainer, make_mesh, maybe_initialize_distributed, use_deterministic_ops
 
     if tc.deterministic and not use_deterministic_ops():
         print("nebjax: warning: JAX had already started; --deterministic may not take effect")
-    t_start = _run_start()
     maybe_initialize_distributed()
     try:
         mesh = make_mesh(args.devices)
-        trainer = Trainer(tc, lc, tank=tank or None, env_overrides=env, mesh=mesh)
+        return Trainer(tc, lc, tank=tank or None, env_overrides=env, mesh=mesh)
     except ValueError as e:
         raise SystemExit(f"nebjax: error: {e}") from None
+
+
+def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) -> int:
+    """``nebjax train`` once its flags are checked and the run folder holds its config."""
+    import jax
+    from tqdm import tqdm
+
+    from train import checkpoint, plots
+    from train.loop import host_stats
+    from train.tensorboard import TensorBoardLog, run_names
+
+    tc = trainer.config
     runs_on = "cpu" if jax.default_backend() == "cpu" else "accelerator"
     if not saved and has_cpu_form and args.recipe == "auto" and runs_on != device:
         print(
@@ -626,6 +692,8 @@ def _run_training(args, saved, device, tc, lc, tank, env, run_dir, has_cpu_form)
 
 def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     saved = _load_config(args.run_dir, "")
+    if args.episodes < 1:
+        raise SystemExit(f"nebjax: error: --episodes must be >= 1, got {args.episodes}")
     env = dict(saved["env"])
     if args.obstacles:
         env["num_obstacles"] = args.obstacles

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Literal
 
 import jax
@@ -119,6 +120,10 @@ class LearnerConfig:
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"learner.{name} has an invalid value: {getattr(self, name)!r}")
+        for f in dataclasses.fields(self):  # inf passes the range checks above
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"learner.{f.name} must be finite, got {value!r}")
         if self.updates_per_step % self.policy_delay:
             raise ValueError(
                 f"learner.updates_per_step ({self.updates_per_step}) must be a multiple of "

@@ -118,8 +118,13 @@ class TrainConfig:
                 f"--solved_seeds must be in [0, {self.runs} runs], got {self.solved_seeds}"
             )
         for name in ("eval_every", "checkpoint_every", "episode_length", "max_seconds"):
-            if getattr(self, name) < 0:
+            if not getattr(self, name) >= 0:  # NaN included
                 raise ValueError(f"--{name} must be >= 0, got {getattr(self, name)}")
+        if self.total_steps % self.num_envs:
+            raise ValueError(
+                f"--total_steps ({self.total_steps}) must be a multiple of --num_envs "
+                f"({self.num_envs}): each iteration steps every env once"
+            )
         if self.log_every % self.num_envs:
             raise ValueError(
                 f"--log_every ({self.log_every}) must be a multiple of --num_envs ({self.num_envs})"
@@ -717,6 +722,8 @@ def make_mesh(num_devices: int | None = None) -> Mesh | None:
     """A 1-D ``data`` mesh over all (or the first ``num_devices``) devices; None for one."""
     devices = jax.devices()
     if num_devices is not None:
+        if num_devices < 1:
+            raise ValueError(f"--devices must be >= 1, got {num_devices}")
         if num_devices > len(devices):
             raise ValueError(f"--devices {num_devices}: only {len(devices)} visible")
         devices = devices[:num_devices]
