@@ -18,7 +18,8 @@ from envs.reacher2d import OBSERVATION_NAMES, Reacher2D
 from nebjax.wrapper import AutoResetWrapper, NEBWrapper
 
 # MJX (float32) against MuJoCo C (float64), 50 control steps of random torques: the joint
-# trajectories agree to this many radians (float64 MJX agrees to 1e-15).
+# trajectories agree to this many radians (float64 MJX agrees to 1e-5 at the model's solver
+# tolerance of 1e-6, and to 1e-15 at MuJoCo's default of 1e-8).
 PARITY_QPOS_ATOL = 1e-4
 PARITY_STEPS = 50
 
