@@ -24,7 +24,7 @@ import threading
 import time
 
 from benchmarks.common import summarize_result, write_json
-from train.result import read_config, read_outcome, read_rows
+from train.result import reaches, read_config, read_outcome, read_rows
 
 
 def start(
@@ -168,7 +168,7 @@ def summarize(rows, seeds, rate, num_envs, eval_every, eval_episodes) -> dict:
     evals = [r for r in rows if "eval/success_rate" in r]
     per_seed = []
     for i in range(seeds):
-        hit = next((r for r in evals if _seed(r["eval/success_rate"], i) >= rate), None)
+        hit = next((r for r in evals if reaches(_seed(r["eval/success_rate"], i), rate)), None)
         per_seed.append(
             {"seconds": hit["eval_wall_time"], "env_steps": hit["step"]}
             if hit

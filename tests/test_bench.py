@@ -14,10 +14,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from benchmarks import common, report, solve, suite
 from train.loop import TrainConfig
+from train.result import SolveTracker
 
 
 @pytest.mark.integration
@@ -170,6 +172,20 @@ def test_time_to_solve_median_counts_unsolved_seeds_as_slowest():
     assert solve._median_with_unsolved(seeds, "seconds") == 30.0
     assert solve._median_with_unsolved(seeds[:2] + [{"seconds": None}], "seconds") is None
     assert solve._median_with_unsolved([{"seconds": 1.0}, {"seconds": 3.0}], "seconds") == 2.0
+
+
+def test_a_float32_success_rate_of_exactly_90_percent_solves():
+    """180 of 200 episodes, averaged in float32 on the device, is 0.89999998: it solves, as
+    the tracker of ``nebjax train`` and the benchmark's reading of ``metrics.jsonl`` agree;
+    179 of 200 does not."""
+    hit, miss = float(np.float32(180) / np.float32(200)), float(np.float32(179 / 200))
+    assert hit < 0.9
+    tracker = SolveTracker(2, 0.9)
+    assert tracker.update([hit, miss], 12.0) and tracker.times() == [12.0, None]
+    row = {"eval/success_rate": [miss, hit], "eval_wall_time": 5.0, "step": 7}
+    rows = [dict(row, wall_time=5.0, max_energy=[1.0, 1.0])]
+    seeds = solve.summarize(rows, 2, 0.9, 32, 96, 200)["per_seed"]
+    assert seeds == [{"seconds": None, "env_steps": None}, {"seconds": 5.0, "env_steps": 7}]
 
 
 def test_solve_command_time_ends_at_its_exit_not_when_it_is_collected(tmp_path, monkeypatch):

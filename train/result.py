@@ -16,6 +16,16 @@ import numpy as np
 
 STOP_REASONS = ("solved", "max_seconds", "total_steps")
 
+# Evaluation success rates are float32 means on the device: 180 of 200 episodes is
+# 0.89999998, which a plain ``>= 0.9`` would count as a miss. Any real shortfall is at least
+# one episode in the number evaluated, far above this slack.
+RATE_SLACK = 1e-6
+
+
+def reaches(success_rate, rate: float):
+    """Whether an evaluation's success rate (a float32 mean) reaches ``rate``."""
+    return np.asarray(success_rate, np.float64) >= rate - RATE_SLACK
+
 
 @dataclasses.dataclass
 class SolveTracker:
@@ -35,7 +45,7 @@ class SolveTracker:
     def update(self, success_rate, wall_time: float) -> bool:
         """Record one evaluation (a rate per run); True if a run solved for the first time."""
         rate = np.broadcast_to(np.asarray(success_rate, np.float64), (self.runs,))
-        newly = np.isnan(self.solved_at) & (rate >= self.rate)
+        newly = np.isnan(self.solved_at) & reaches(rate, self.rate)
         self.solved_at[newly] = wall_time
         return bool(newly.any())
 
