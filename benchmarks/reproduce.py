@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
-from train.result import read_config, read_rows
+from train.result import reaches, read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -164,7 +164,7 @@ def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
         "thesis": "the trained arm tracks moving targets in inference (Fig. 4.8; no rate given)",
         "value": f"success under the task's rule: {_ci(mean_interval(success), pct=True)} over "
         f"{len(success)} seeds, {budget['eval_episodes']} episodes each",
-        "verdict": "reproduced" if np.mean(success) >= 0.9 else "differs: below 90% success",
+        "verdict": "reproduced" if reaches(np.mean(success), 0.9) else "differs: below 90% success",
         "success_rate": success.tolist(),
         "depleted_rate": ev["eval/depleted_rate"].tolist(),
         "files": [],

@@ -8,7 +8,8 @@
   <!-- At most 16 solver iterations of 16 line-search steps, stopping at tolerance 1e-6:
        MuJoCo's default of 1e-8 is finer than float32 resolves, so MJX's solver would never
        stop early and would run all 16 iterations on every step (1.1-1.3x the CPU time of an
-       env step on an Intel Xeon core, 2.3x on an AMD EPYC core). In float64 MJX follows MuJoCo C to 1e-5 rad here (to 1e-15 at 1e-8). -->
+       env step on an Intel Xeon core, 2.3x on an AMD EPYC core). In float64 MJX follows
+       MuJoCo C to 1e-5 rad here (to 1e-15 at 1e-8). -->
   <option timestep="0.05" integrator="RK4" iterations="16" ls_iterations="16" tolerance="1e-6"/>
   <default>
     <joint type="hinge" axis="0 0 1" damping="0.1" armature="0.01" frictionloss="0.5"/>
