@@ -33,6 +33,9 @@ example on a smaller budget (``--total_steps 50000 --buffer 5000 --eval_every 50
 
 ``--resume`` keeps the settings already in ``--out``'s ``early_stopping.json`` (written with
 the same flags) and runs only the others, so the study can be run in several sittings.
+The settings are independent programs, so they can also run side by side, one process per
+setting (``--only tank --out OUT/tank``, ...), and be joined afterwards without training
+anything: ``--merge OUT/tank,OUT/no_tank --out OUT`` (same flags as the parts).
 
 Writes ``early_stopping.json`` (per setting, step and seed the distance and gym return;
 per setting and step the mean and 95% t-interval over seeds; the final difference of
@@ -238,6 +241,43 @@ def resumed(p: argparse.ArgumentParser, path: str, config: dict) -> dict | None:
     return doc
 
 
+def merge(p: argparse.ArgumentParser, parts: list[str], path: str, config: dict, counts) -> int:
+    """Join the settings of ``parts`` (folders of one study run side by side, one process per
+    setting) into ``path``: each part must have been written with the flags ``config``, and a
+    setting may come from one part only. Compares, writes and plots; trains nothing."""
+    docs = []
+    for part in parts:
+        doc = resumed(p, os.path.join(part, "early_stopping.json"), config)
+        if doc is None:
+            print(f"--merge: {part} has no early_stopping.json (no setting finished)", flush=True)
+            continue
+        docs.append((part, doc))
+    if not docs:
+        p.error(f"--merge: none of {parts} holds an early_stopping.json")
+    out = {k: docs[0][1][k] for k in ("device", "started", "config")}
+    out["settings"] = {}
+    out["sittings"] = []
+    for part, doc in docs:
+        for key, setting in doc["settings"].items():
+            if key in out["settings"]:
+                p.error(f"--merge: setting {key!r} is in more than one of {parts}")
+            out["settings"][key] = setting
+        out["sittings"].append(
+            {
+                "from": os.path.basename(os.path.normpath(part)),
+                "started": doc["started"],
+                "wall_seconds": doc.get("wall_seconds"),
+                "settings": list(doc["settings"]),
+            }
+        )
+    out["devices"] = setting_devices(out)
+    compare(out, counts)
+    write_json(path, out)
+    plot(out, os.path.join(os.path.dirname(path), "fig6.2.png"))
+    print(f"merged {sorted(out['settings'])} into {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
@@ -263,6 +303,12 @@ def main(argv=None) -> int:
         help="keep the settings already in --out's early_stopping.json (same flags) and run "
         "only the others",
     )
+    p.add_argument(
+        "--merge",
+        default="",
+        help="comma-separated folders whose early_stopping.json (written with the same flags) "
+        "are joined into --out's; nothing is trained",
+    )
     args = p.parse_args(argv)
     names = parse_only(p, args.only, SETTINGS, "settings")
     counts = _counts(p, args.num_envs)
@@ -276,10 +322,13 @@ def main(argv=None) -> int:
             p.error(f"--eval_every ({args.eval_every}) must be a multiple of --num_envs ({n})")
         if args.buffer % n:
             p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({n})")
+    path = os.path.join(args.out, "early_stopping.json")
+    config = {k: v for k, v in vars(args).items() if k not in ("out", "only", "resume", "merge")}
+    if args.merge:
+        return merge(p, [d for d in args.merge.split(",") if d], path, config, counts)
+    for n in counts:
         for name in names:  # every configuration error before anything compiles
             trainer_for(name, args, n)
-    path = os.path.join(args.out, "early_stopping.json")
-    config = {k: v for k, v in vars(args).items() if k not in ("out", "only", "resume")}
     kept = resumed(p, path, config) if args.resume else None
     os.makedirs(args.out, exist_ok=True)
     t_start = time.time()

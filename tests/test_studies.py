@@ -147,3 +147,43 @@ def test_early_stopping_resume_keeps_the_settings_already_measured(tmp_path, mon
     with pytest.raises(SystemExit):
         early_stopping.main([*argv, "--resume", "--seed", "7"])
     assert "--seed 0 (now 7)" in capsys.readouterr().err
+
+
+def test_early_stopping_merge_joins_settings_run_side_by_side(tmp_path, monkeypatch, capsys):
+    """One process per setting, joined by ``--merge``: both settings and their comparison in
+    one file, nothing trained; parts written with other flags, or holding the same setting,
+    are refused by name."""
+    import json
+
+    trained = []
+
+    def fake_train(name, args, n, key):
+        trained.append(key)
+        return {"trainer": None, "snapshots": [0, 1], "log": [], "train_seconds": 1.0}
+
+    def fake_eval(trainer, snapshots, seed):
+        final = 5.0 if trained[-1] == "tank" else 1.0
+        per_seed = np.array([[0.0, 0.0, 0.0], [final, final + 1, final + 2]])
+        return {"forward_distance": per_seed, "gym_return": per_seed, "depleted_rate": per_seed}
+
+    monkeypatch.setattr(early_stopping, "train_setting", fake_train)
+    monkeypatch.setattr(early_stopping, "evaluate_snapshots", fake_eval)
+    flags = ["--tiny", "--seeds", "3", "--total_steps", "1000", "--eval_every", "500"]
+    flags += ["--buffer", "500"]
+    for name in ("tank", "no_tank"):
+        early_stopping.main(["--out", str(tmp_path / name), "--only", name, *flags])
+    merged = tmp_path / "all"
+    parts = f"{tmp_path / 'tank'},{tmp_path / 'no_tank'}"
+    assert early_stopping.main(["--out", str(merged), "--merge", parts, *flags]) == 0
+    assert trained == ["tank", "no_tank"]  # the merge trained nothing
+    doc = json.loads((merged / "early_stopping.json").read_text())
+    assert sorted(doc["settings"]) == ["no_tank", "tank"]
+    assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.0
+    assert [s["from"] for s in doc["sittings"]] == ["tank", "no_tank"]
+    assert (merged / "fig6.2.png").exists()
+    with pytest.raises(SystemExit):
+        early_stopping.main(["--out", str(merged), "--merge", parts, *flags, "--seed", "3"])
+    assert "--seed 0 (now 3)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        early_stopping.main(["--out", str(merged), "--merge", f"{parts},{merged}", *flags])
+    assert "is in more than one of" in capsys.readouterr().err
