@@ -53,6 +53,16 @@ SETTINGS: dict[str, str] = {
     # Strict passivity (the tank can never be overdrawn): its effect on learning.
     "fast+lookahead": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
     "--tank.passivity lookahead",
+    # The CPU form (train/recipes.py: CPU_RECIPES), which solves 8 of 10 seeds on one CPU
+    # core in 15 minutes at 64 samples per env step, run on the accelerator; all host cores
+    # (the form keeps one by default, and compilation uses several).
+    "cpu_form": "--recipe cpu --cpu_cores all --log_every 16000 --eval_every 96000",
+    # The same samples per env step and noise schedule per env step over 8x the envs.
+    "cpu_form@256envs": "--recipe cpu --cpu_cores all --num_envs 256 --learner.batch_size 1024 "
+    "--learner.noise_decay_steps 3750 --log_every 25600 --eval_every 102400",
+    "cpu_form@256envs+lookahead": "--recipe cpu --cpu_cores all --num_envs 256 "
+    "--learner.batch_size 1024 --learner.noise_decay_steps 3750 --log_every 25600 "
+    "--eval_every 102400 --tank.passivity lookahead",
     "fast@4096envs": f"--num_envs 4096 --learner.batch_size 8192 --learner.updates_per_step 4 "
     f"{_FAST} --learner.buffer_capacity 4096000",
 }

@@ -149,7 +149,7 @@ def finish(run: dict) -> dict:
             seeds,
             config["solve_rate"],
             config["num_envs"],
-            run["eval_every"],
+            config["eval_every"],  # the run's own (a setting may set it)
             config["eval_envs"],
         )
     )
