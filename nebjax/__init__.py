@@ -4,6 +4,10 @@
 from nebjax import gl  # noqa: F401
 
 # isort: split
+# Then MJX, once, without its notice that the optional Warp backend is absent.
+from nebjax import quiet_import  # noqa: F401
+
+# isort: split
 from nebjax.feeding import (
     FeedingFn,
     LinearFeeding,
