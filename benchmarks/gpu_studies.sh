@@ -13,8 +13,11 @@
 #              OUT/fig6.2
 #   fig6.2-parallel  the same study and its env-count check, one process per setting, all side
 #              by side on the device (latency-bound programs that leave most of it idle), each
-#              stopped at $FIG62_SECONDS (540) s; the parts are joined with --merge into
-#              OUT/fig6.2 and OUT/fig6.2-envcount (FIG62_COUNT_FLAGS: the check's flags)
+#              stopped at $FIG62_SECONDS (540) s; the parts, in $FIG62_PARTS (runs/fig6.2-parts,
+#              kept on the machine), are joined with --merge into OUT/fig6.2 and
+#              OUT/fig6.2-envcount (FIG62_COUNT_FLAGS: the check's flags), which get only the
+#              joined file, its plot and the parts' logs in one output.txt, so that few files
+#              are left to copy off the machine
 #   profile    learner grad-steps/s at batch 512/4096/32768 and where an iteration's time goes
 #              (python -m benchmarks.iteration_profile), OUT/iteration-profile.json
 #   ablation   the reacher's time-to-solve under learner settings, 5 seeds each
@@ -56,32 +59,40 @@ for study in "$@"; do
       ;;
     fig6.2-parallel)
       count_flags=${FIG62_COUNT_FLAGS:---num_envs 100,10 --total_steps 50000 --buffer 5000 --eval_every 5000}
+      parts=${FIG62_PARTS:-runs/fig6.2-parts}
       pids=()
       for part in "fig6.2 tank" "fig6.2 no_tank" "fig6.2 cost_only" \
                   "fig6.2-envcount tank" "fig6.2-envcount no_tank"; do
         read -r study_dir setting <<< "$part"
         flags=${FIG62_FLAGS:-}
         [ "$study_dir" = fig6.2-envcount ] && flags=$count_flags
-        mkdir -p "$out/$study_dir/$setting"
+        rm -rf "$parts/$study_dir/$setting"
+        mkdir -p "$parts/$study_dir/$setting"
         # shellcheck disable=SC2086
         XLA_PYTHON_CLIENT_MEM_FRACTION=${FIG62_MEM:-0.15} timeout "${FIG62_SECONDS:-540}" \
-          python3 -m benchmarks.early_stopping --only "$setting" --out "$out/$study_dir/$setting" \
-          $flags > "$out/$study_dir/$setting/output.txt" 2>&1 &
+          python3 -m benchmarks.early_stopping --only "$setting" \
+          --out "$parts/$study_dir/$setting" $flags > "$parts/$study_dir/$setting/output.txt" 2>&1 &
         pids+=($!)
       done
       while sleep 30; do
         running=0
         for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && running=$((running + 1)); done
-        echo "$(date -u +%T) $running running:$(for f in "$out"/fig6.2*/*/output.txt; do
+        echo "$(date -u +%T) $running running:$(for f in "$parts"/fig6.2*/*/output.txt; do
           printf ' %s' "$(basename "$(dirname "$f")")[$(grep -o 'step [0-9]*' "$f" | tail -1)]"; done)"
         [ "$running" = 0 ] && break
       done
-      # shellcheck disable=SC2086
-      python3 -m benchmarks.early_stopping --out "$out/fig6.2" ${FIG62_FLAGS:-} \
-        --merge "$out/fig6.2/tank,$out/fig6.2/no_tank,$out/fig6.2/cost_only" || true
-      # shellcheck disable=SC2086
-      python3 -m benchmarks.early_stopping --out "$out/fig6.2-envcount" $count_flags \
-        --merge "$out/fig6.2-envcount/tank,$out/fig6.2-envcount/no_tank" || true
+      for study_dir in fig6.2 fig6.2-envcount; do
+        flags=${FIG62_FLAGS:-}
+        [ "$study_dir" = fig6.2-envcount ] && flags=$count_flags
+        joined=$(ls -d "$parts/$study_dir"/*/ | tr '\n' ',')
+        mkdir -p "$out/$study_dir"
+        # shellcheck disable=SC2086
+        python3 -m benchmarks.early_stopping --out "$out/$study_dir" $flags --merge "$joined" || true
+        for f in "$parts/$study_dir"/*/output.txt; do
+          echo "== $(basename "$(dirname "$f")")"
+          cat "$f"
+        done > "$out/$study_dir/output.txt"
+      done
       ;;
     profile)
       python3 -m benchmarks.iteration_profile --out "$out/iteration-profile.json" ${PROFILE_FLAGS:-}
