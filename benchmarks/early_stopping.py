@@ -224,7 +224,9 @@ def compare(doc: dict, counts: list[int]) -> None:
             doc["same_outcome_at_every_env_count"] = len(set(outcomes.values())) == 1
 
 
-def resumed(p: argparse.ArgumentParser, path: str, config: dict) -> dict | None:
+def resumed(
+    p: argparse.ArgumentParser, path: str, config: dict, option: str = "--resume"
+) -> dict | None:
     """The results in ``path`` to continue (None where there is no file yet); an error
     naming the flags that differ where they were written with other flags."""
     import json
@@ -237,7 +239,7 @@ def resumed(p: argparse.ArgumentParser, path: str, config: dict) -> dict | None:
     differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
     if differ:
         was = ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
-        p.error(f"--resume: {path} was written with other flags: {was}")
+        p.error(f"{option}: {path} was written with other flags: {was}")
     return doc
 
 
@@ -247,7 +249,7 @@ def merge(p: argparse.ArgumentParser, parts: list[str], path: str, config: dict,
     setting may come from one part only. Compares, writes and plots; trains nothing."""
     docs = []
     for part in parts:
-        doc = resumed(p, os.path.join(part, "early_stopping.json"), config)
+        doc = resumed(p, os.path.join(part, "early_stopping.json"), config, "--merge")
         if doc is None:
             print(f"--merge: {part} has no early_stopping.json (no setting finished)", flush=True)
             continue

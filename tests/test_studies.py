@@ -183,7 +183,7 @@ def test_early_stopping_merge_joins_settings_run_side_by_side(tmp_path, monkeypa
     assert (merged / "fig6.2.png").exists()
     with pytest.raises(SystemExit):
         early_stopping.main(["--out", str(merged), "--merge", parts, *flags, "--seed", "3"])
-    assert "--seed 0 (now 3)" in capsys.readouterr().err
+    assert "--merge: " in (err := capsys.readouterr().err) and "--seed 0 (now 3)" in err
     with pytest.raises(SystemExit):
         early_stopping.main(["--out", str(merged), "--merge", f"{parts},{merged}", *flags])
     assert "is in more than one of" in capsys.readouterr().err
