@@ -36,6 +36,10 @@ the same flags) and runs only the others, so the study can be run in several sit
 The settings are independent programs, so they can also run side by side, one process per
 setting (``--only tank --out OUT/tank``, ...), and be joined afterwards without training
 anything: ``--merge OUT/tank,OUT/no_tank --out OUT`` (same flags as the parts).
+``--side_by_side`` does both: it starts one such process per setting at once (writing to
+``--parts``, default ``OUT/parts``; each stopped after ``--part_seconds`` if given), waits
+for them and merges what finished. On a GPU the settings' latency-bound programs leave
+most of the device idle, so side by side they take about the time of one.
 
 Writes ``early_stopping.json`` (per setting, step and seed the distance and gym return;
 per setting and step the mean and 95% t-interval over seeds; the final difference of
@@ -243,6 +247,76 @@ def resumed(
     return doc
 
 
+# Flags that say how the study runs, not what it measures: parts written with different
+# values of these are still one study.
+_NOT_CONFIG = ("out", "only", "resume", "merge", "side_by_side", "parts", "part_seconds")
+
+
+def part_command(config: dict, setting: str, out: str) -> list[str]:
+    """The command of one ``--side_by_side`` part: this study's flags, one setting."""
+    cmd = [sys.executable, "-m", "benchmarks.early_stopping", "--only", setting, "--out", out]
+    for key, value in config.items():
+        if isinstance(value, bool):
+            cmd += [f"--{key}"] if value else []
+        else:
+            cmd += [f"--{key}", str(value)]
+    return cmd
+
+
+def _spawn(cmd: list[str], log, env: dict):
+    import subprocess
+
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+
+
+def side_by_side(config: dict, names: list[str], parts: str, seconds: float = 0.0) -> list[str]:
+    """Run each setting of ``names`` as its own process, all at once, into ``parts/<name>``
+    (log: ``parts/<name>/output.txt``); stop a part still running after ``seconds`` (0:
+    never). Each process may take an equal share of a GPU's memory. Returns the part
+    folders."""
+    env = dict(os.environ)
+    env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.3, 0.9 / len(names)):.2f}")
+    running = {}
+    for name in names:
+        folder = os.path.join(parts, name)
+        os.makedirs(folder, exist_ok=True)
+        log = open(os.path.join(folder, "output.txt"), "w")
+        running[name] = (_spawn(part_command(config, name, folder), log, env), log)
+    t0 = report = time.time()
+    while any(proc.poll() is None for proc, _ in running.values()):
+        if seconds and time.time() - t0 > seconds:
+            for name, (proc, _) in running.items():
+                if proc.poll() is None:
+                    print(f"  {name}: stopped at --part_seconds {seconds:.0f}", flush=True)
+                    proc.kill()
+            break
+        time.sleep(0.2)
+        if time.time() - report >= 30:
+            report = time.time()
+            print(f"  {report - t0:.0f} s: " + _progress(parts, names), flush=True)
+    for name, (proc, log) in running.items():
+        proc.wait()
+        log.close()
+        print(f"  {name}: exit {proc.returncode}", flush=True)
+        if proc.returncode:
+            with open(os.path.join(parts, name, "output.txt")) as f:
+                print("".join(f.readlines()[-5:]), end="", flush=True)
+    return [os.path.join(parts, name) for name in names]
+
+
+def _progress(parts: str, names: list[str]) -> str:
+    """Each part's latest training step, from its log."""
+    out = []
+    for name in names:
+        step = "-"
+        with open(os.path.join(parts, name, "output.txt")) as f:
+            for line in f:
+                if " step " in line:
+                    step = line.split(" step ")[1].split(":")[0]
+        out.append(f"{name} {step}")
+    return ", ".join(out)
+
+
 def merge(p: argparse.ArgumentParser, parts: list[str], path: str, config: dict, counts) -> int:
     """Join the settings of ``parts`` (folders of one study run side by side, one process per
     setting) into ``path``: each part must have been written with the flags ``config``, and a
@@ -311,8 +385,21 @@ def main(argv=None) -> int:
         help="comma-separated folders whose early_stopping.json (written with the same flags) "
         "are joined into --out's; nothing is trained",
     )
+    p.add_argument(
+        "--side_by_side",
+        action="store_true",
+        help="one process per setting, all at once, then --merge of what finished",
+    )
+    p.add_argument("--parts", default="", help="--side_by_side's part folders (OUT/parts)")
+    p.add_argument(
+        "--part_seconds", type=float, default=0.0, help="stop each part after this (0: never)"
+    )
     args = p.parse_args(argv)
     names = parse_only(p, args.only, SETTINGS, "settings")
+    if args.merge and args.side_by_side:
+        p.error("--merge and --side_by_side exclude each other")
+    if args.part_seconds < 0:
+        p.error(f"--part_seconds must be >= 0, got {args.part_seconds}")
     counts = _counts(p, args.num_envs)
     for name in ("total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
         if getattr(args, name) < 1:
@@ -325,12 +412,23 @@ def main(argv=None) -> int:
         if args.buffer % n:
             p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({n})")
     path = os.path.join(args.out, "early_stopping.json")
-    config = {k: v for k, v in vars(args).items() if k not in ("out", "only", "resume", "merge")}
+    config = {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG}
     if args.merge:
         return merge(p, [d for d in args.merge.split(",") if d], path, config, counts)
+    preallocate = os.environ.get("XLA_PYTHON_CLIENT_PREALLOCATE")
+    if args.side_by_side:  # this process only checks flags: it leaves the GPU to the parts
+        os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
     for n in counts:
         for name in names:  # every configuration error before anything compiles
             trainer_for(name, args, n)
+    if args.side_by_side:
+        if preallocate is None:
+            os.environ.pop("XLA_PYTHON_CLIENT_PREALLOCATE")
+        else:
+            os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = preallocate
+        parts = args.parts or os.path.join(args.out, "parts")
+        dirs = side_by_side(config, names, parts, args.part_seconds)
+        return merge(p, dirs, path, config, counts)
     kept = resumed(p, path, config) if args.resume else None
     os.makedirs(args.out, exist_ok=True)
     t_start = time.time()

@@ -12,12 +12,12 @@
 #   fig6.2     Experiment 3's early-stopping study (python -m benchmarks.early_stopping),
 #              OUT/fig6.2
 #   fig6.2-parallel  the same study and its env-count check, one process per setting, all side
-#              by side on the device (latency-bound programs that leave most of it idle), each
-#              stopped at $FIG62_SECONDS (540) s; the parts, in $FIG62_PARTS (runs/fig6.2-parts,
-#              kept on the machine), are joined with --merge into OUT/fig6.2 and
-#              OUT/fig6.2-envcount (FIG62_COUNT_FLAGS: the check's flags), which get only the
-#              joined file, its plot and the parts' logs in one output.txt, so that few files
-#              are left to copy off the machine
+#              by side on the device (early_stopping --side_by_side: latency-bound programs
+#              that leave most of it idle), each stopped at $FIG62_SECONDS (540) s; the
+#              parts, in $FIG62_PARTS (runs/fig6.2-parts, kept on the machine), are joined
+#              into OUT/fig6.2 and OUT/fig6.2-envcount (FIG62_COUNT_FLAGS: the check's flags),
+#              which get only the joined file, its plot and the parts' logs in one
+#              output.txt, so that few files are left to copy off the machine
 #   profile    learner grad-steps/s at batch 512/4096/32768 and where an iteration's time goes
 #              (python -m benchmarks.iteration_profile), OUT/iteration-profile.json
 #   ablation   the reacher's time-to-solve under learner settings, 5 seeds each
@@ -60,34 +60,23 @@ for study in "$@"; do
     fig6.2-parallel)
       count_flags=${FIG62_COUNT_FLAGS:---num_envs 100,10 --total_steps 50000 --buffer 5000 --eval_every 5000}
       parts=${FIG62_PARTS:-runs/fig6.2-parts}
+      export XLA_PYTHON_CLIENT_MEM_FRACTION=${FIG62_MEM:-0.15}  # five parts share the GPU
       pids=()
-      for part in "fig6.2 tank" "fig6.2 no_tank" "fig6.2 cost_only" \
-                  "fig6.2-envcount tank" "fig6.2-envcount no_tank"; do
-        read -r study_dir setting <<< "$part"
-        flags=${FIG62_FLAGS:-}
-        [ "$study_dir" = fig6.2-envcount ] && flags=$count_flags
-        rm -rf "$parts/$study_dir/$setting"
-        mkdir -p "$parts/$study_dir/$setting"
-        # shellcheck disable=SC2086
-        XLA_PYTHON_CLIENT_MEM_FRACTION=${FIG62_MEM:-0.15} timeout "${FIG62_SECONDS:-540}" \
-          python3 -m benchmarks.early_stopping --only "$setting" \
-          --out "$parts/$study_dir/$setting" $flags > "$parts/$study_dir/$setting/output.txt" 2>&1 &
-        pids+=($!)
-      done
-      while sleep 30; do
-        running=0
-        for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && running=$((running + 1)); done
-        echo "$(date -u +%T) $running running:$(for f in "$parts"/fig6.2*/*/output.txt; do
-          printf ' %s' "$(basename "$(dirname "$f")")[$(grep -o 'step [0-9]*' "$f" | tail -1)]"; done)"
-        [ "$running" = 0 ] && break
-      done
       for study_dir in fig6.2 fig6.2-envcount; do
         flags=${FIG62_FLAGS:-}
         [ "$study_dir" = fig6.2-envcount ] && flags=$count_flags
-        joined=$(ls -d "$parts/$study_dir"/*/ | tr '\n' ',')
+        only=tank,no_tank,cost_only
+        [ "$study_dir" = fig6.2-envcount ] && only=tank,no_tank
+        rm -rf "${parts:?}/$study_dir"
         mkdir -p "$out/$study_dir"
         # shellcheck disable=SC2086
-        python3 -m benchmarks.early_stopping --out "$out/$study_dir" $flags --merge "$joined" || true
+        python3 -m benchmarks.early_stopping --side_by_side --only "$only" --out "$out/$study_dir" \
+          --parts "$parts/$study_dir" --part_seconds "${FIG62_SECONDS:-540}" $flags &
+        pids+=($!)
+      done
+      wait "${pids[@]}" || true
+      unset XLA_PYTHON_CLIENT_MEM_FRACTION
+      for study_dir in fig6.2 fig6.2-envcount; do
         for f in "$parts/$study_dir"/*/output.txt; do
           echo "== $(basename "$(dirname "$f")")"
           cat "$f"

@@ -333,9 +333,14 @@ def item_table52(out: str, budget: dict, run_dir: str) -> dict:
 
 
 def item_fig62(out: str, budget: dict) -> dict:
+    import jax
+
     from benchmarks import early_stopping
 
-    if early_stopping.main(["--out", out, *budget["fig6.2"]]):
+    # On an accelerator the settings run side by side, one process each (their programs are
+    # latency-bound and leave most of the device idle); on a CPU they would share its cores.
+    side = ["--side_by_side"] if jax.default_backend() != "cpu" else []
+    if early_stopping.main(["--out", out, *budget["fig6.2"], *side]):
         raise RuntimeError("the Fig. 6.2 study failed")
     s = json.load(open(os.path.join(out, "early_stopping.json")))
     d = s.get("final_difference_tank_minus_no_tank", {}).get("forward_distance")

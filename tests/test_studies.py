@@ -187,3 +187,51 @@ def test_early_stopping_merge_joins_settings_run_side_by_side(tmp_path, monkeypa
     with pytest.raises(SystemExit):
         early_stopping.main(["--out", str(merged), "--merge", f"{parts},{merged}", *flags])
     assert "is in more than one of" in capsys.readouterr().err
+
+
+def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeypatch):
+    """``--side_by_side`` starts one part per setting, with the study's own flags (so that
+    the parts merge: a flag lost on the way would be refused), and joins them."""
+    import json
+
+    trained, calls = [], []
+
+    def fake_train(name, args, n, key):
+        trained.append(key)
+        return {"trainer": None, "snapshots": [0, 1], "log": [], "train_seconds": 1.0}
+
+    def fake_eval(trainer, snapshots, seed):
+        final = 5.0 if trained[-1] == "tank" else 1.0
+        per_seed = np.array([[0.0, 0.0, 0.0], [final, final + 1, final + 2]])
+        return {"forward_distance": per_seed, "gym_return": per_seed, "depleted_rate": per_seed}
+
+    class Finished:
+        returncode = 0
+
+        def poll(self):
+            return 0
+
+        def wait(self):
+            return 0
+
+    def fake_spawn(cmd, log, env):  # the part runs here, in this process
+        calls.append((cmd, env["XLA_PYTHON_CLIENT_MEM_FRACTION"]))
+        assert cmd[1:3] == ["-m", "benchmarks.early_stopping"]
+        assert early_stopping.main(cmd[3:]) == 0
+        return Finished()
+
+    monkeypatch.setattr(early_stopping, "train_setting", fake_train)
+    monkeypatch.setattr(early_stopping, "evaluate_snapshots", fake_eval)
+    monkeypatch.setattr(early_stopping, "_spawn", fake_spawn)
+    monkeypatch.delenv("XLA_PYTHON_CLIENT_MEM_FRACTION", raising=False)
+    flags = ["--tiny", "--seeds", "3", "--total_steps", "1000", "--eval_every", "500"]
+    flags += ["--buffer", "500", "--seed", "4"]
+    argv = ["--out", str(tmp_path), "--only", "tank,no_tank", "--side_by_side", *flags]
+    assert early_stopping.main(argv) == 0
+    assert [cmd[cmd.index("--only") + 1] for cmd, _ in calls] == ["tank", "no_tank"]
+    assert all("--seed" in cmd and cmd[cmd.index("--seed") + 1] == "4" for cmd, _ in calls)
+    assert [fraction for _, fraction in calls] == ["0.30", "0.30"]  # a share of the GPU each
+    assert (tmp_path / "parts" / "no_tank" / "early_stopping.json").exists()
+    doc = json.loads((tmp_path / "early_stopping.json").read_text())
+    assert sorted(doc["settings"]) == ["no_tank", "tank"] and doc["config"]["seed"] == 4
+    assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.0
