@@ -470,6 +470,9 @@ def main(argv=None) -> int:
         path = os.path.join(args.out, item, "result.json")
         if os.path.exists(path):
             results[item] = json.load(open(path))
+    # Device memory grows on demand, in this process (evaluations) and in the training and
+    # study processes it starts, which need their share of the device beside it.
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     device = device_info()
     training = os.path.join(args.work, "fig4.6-4.7")
     for item in [i for i in ITEMS if i in items]:
