@@ -30,10 +30,12 @@ def import_mjx() -> None:
     if "mujoco.mjx" in sys.modules:
         return
     out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        import mujoco.mjx  # noqa: F401
-    for line in kept_lines(out.getvalue()):
-        print(line)
+    try:
+        with contextlib.redirect_stdout(out):
+            import mujoco.mjx  # noqa: F401
+    finally:  # what it printed before a failing import is shown too
+        for line in kept_lines(out.getvalue()):
+            print(line)
 
 
 import_mjx()
