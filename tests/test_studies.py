@@ -110,16 +110,16 @@ def test_reproduce_verdicts_need_a_95_interval_not_just_the_means():
     assert reproduce.power_verdict([0.5], [4.0])[0].startswith("differs")
 
 
-def test_early_stopping_resume_keeps_the_settings_already_measured(tmp_path, monkeypatch, capsys):
-    """A study cut off after its first setting: ``--resume`` runs only the missing one and
-    compares both; other flags than the file's are refused, naming the flag."""
-    import json
-
+def _fake_study(monkeypatch, before_training=None) -> list[str]:
+    """Replace the study's training and evaluation by stand-ins: every setting trains in no
+    time, and its seeds' final forward distances are 5, 6, 7 m for ``tank`` and 1, 2, 3 m
+    otherwise. ``before_training(name, args)`` runs first (it may raise to cut a sitting
+    off). Returns the list of the settings' keys in the order they trained."""
     trained = []
 
     def fake_train(name, args, n, key):
-        if name == "no_tank" and not args.resume:
-            raise KeyboardInterrupt  # the first sitting is cut off here
+        if before_training is not None:
+            before_training(name, args)
         trained.append(key)
         return {"trainer": None, "snapshots": [0, 1], "log": [], "train_seconds": 1.0}
 
@@ -130,6 +130,19 @@ def test_early_stopping_resume_keeps_the_settings_already_measured(tmp_path, mon
 
     monkeypatch.setattr(early_stopping, "train_setting", fake_train)
     monkeypatch.setattr(early_stopping, "evaluate_snapshots", fake_eval)
+    return trained
+
+
+def test_early_stopping_resume_keeps_the_settings_already_measured(tmp_path, monkeypatch, capsys):
+    """A study cut off after its first setting: ``--resume`` runs only the missing one and
+    compares both; other flags than the file's are refused, naming the flag."""
+    import json
+
+    def cut_off(name, args):
+        if name == "no_tank" and not args.resume:
+            raise KeyboardInterrupt  # the first sitting is cut off here
+
+    trained = _fake_study(monkeypatch, cut_off)
     out = str(tmp_path)
     argv = ["--out", out, "--only", "tank,no_tank", "--tiny", "--seeds", "3"]
     argv += ["--total_steps", "1000", "--eval_every", "500", "--buffer", "500"]
@@ -155,19 +168,7 @@ def test_early_stopping_merge_joins_settings_run_side_by_side(tmp_path, monkeypa
     are refused by name."""
     import json
 
-    trained = []
-
-    def fake_train(name, args, n, key):
-        trained.append(key)
-        return {"trainer": None, "snapshots": [0, 1], "log": [], "train_seconds": 1.0}
-
-    def fake_eval(trainer, snapshots, seed):
-        final = 5.0 if trained[-1] == "tank" else 1.0
-        per_seed = np.array([[0.0, 0.0, 0.0], [final, final + 1, final + 2]])
-        return {"forward_distance": per_seed, "gym_return": per_seed, "depleted_rate": per_seed}
-
-    monkeypatch.setattr(early_stopping, "train_setting", fake_train)
-    monkeypatch.setattr(early_stopping, "evaluate_snapshots", fake_eval)
+    trained = _fake_study(monkeypatch)
     flags = ["--tiny", "--seeds", "3", "--total_steps", "1000", "--eval_every", "500"]
     flags += ["--buffer", "500"]
     for name in ("tank", "no_tank"):
@@ -194,16 +195,8 @@ def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeyp
     the parts merge: a flag lost on the way would be refused), and joins them."""
     import json
 
-    trained, calls = [], []
-
-    def fake_train(name, args, n, key):
-        trained.append(key)
-        return {"trainer": None, "snapshots": [0, 1], "log": [], "train_seconds": 1.0}
-
-    def fake_eval(trainer, snapshots, seed):
-        final = 5.0 if trained[-1] == "tank" else 1.0
-        per_seed = np.array([[0.0, 0.0, 0.0], [final, final + 1, final + 2]])
-        return {"forward_distance": per_seed, "gym_return": per_seed, "depleted_rate": per_seed}
+    _fake_study(monkeypatch)
+    calls = []
 
     class Finished:
         returncode = 0
@@ -220,8 +213,6 @@ def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeyp
         assert early_stopping.main(cmd[3:]) == 0
         return Finished()
 
-    monkeypatch.setattr(early_stopping, "train_setting", fake_train)
-    monkeypatch.setattr(early_stopping, "evaluate_snapshots", fake_eval)
     monkeypatch.setattr(early_stopping, "_spawn", fake_spawn)
     monkeypatch.delenv("XLA_PYTHON_CLIENT_MEM_FRACTION", raising=False)
     flags = ["--tiny", "--seeds", "3", "--total_steps", "1000", "--eval_every", "500"]
