@@ -269,12 +269,14 @@ def _spawn(cmd: list[str], log, env: dict):
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
 
 
-def side_by_side(config: dict, names: list[str], parts: str, seconds: float = 0.0) -> list[str]:
+def side_by_side(
+    config: dict, names: list[str], parts: str, seconds: float = 0.0, env: dict | None = None
+) -> list[str]:
     """Run each setting of ``names`` as its own process, all at once, into ``parts/<name>``
-    (log: ``parts/<name>/output.txt``); stop a part still running after ``seconds`` (0:
-    never). Each process may take an equal share of a GPU's memory. Returns the part
-    folders."""
-    env = dict(os.environ)
+    (log: ``parts/<name>/output.txt``), in ``env`` (default: this process's environment);
+    stop a part still running after ``seconds`` (0: never). Each process may take an equal
+    share of a GPU's memory. Returns the part folders."""
+    env = dict(os.environ if env is None else env)
     env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.3, 0.9 / len(names)):.2f}")
     running = {}
     for name in names:
@@ -415,19 +417,15 @@ def main(argv=None) -> int:
     config = {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG}
     if args.merge:
         return merge(p, [d for d in args.merge.split(",") if d], path, config, counts)
-    preallocate = os.environ.get("XLA_PYTHON_CLIENT_PREALLOCATE")
+    part_env = dict(os.environ)  # the parts' environment, before this process changes it
     if args.side_by_side:  # this process only checks flags: it leaves the GPU to the parts
         os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
     for n in counts:
         for name in names:  # every configuration error before anything compiles
             trainer_for(name, args, n)
     if args.side_by_side:
-        if preallocate is None:
-            os.environ.pop("XLA_PYTHON_CLIENT_PREALLOCATE")
-        else:
-            os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = preallocate
         parts = args.parts or os.path.join(args.out, "parts")
-        dirs = side_by_side(config, names, parts, args.part_seconds)
+        dirs = side_by_side(config, names, parts, args.part_seconds, part_env)
         return merge(p, dirs, path, config, counts)
     kept = resumed(p, path, config) if args.resume else None
     os.makedirs(args.out, exist_ok=True)
