@@ -53,7 +53,7 @@ SETTINGS: dict[str, str] = {
     # Strict passivity (the tank can never be overdrawn): its effect on learning.
     "fast+lookahead": f"--learner.batch_size 4096 --learner.updates_per_step 4 {_FAST} "
     "--tank.passivity lookahead",
-    # The CPU form (train/recipes.py: CPU_RECIPES), which solves 8 of 10 seeds on one CPU
+    # The CPU form (train/recipes.py: CPU_RECIPES), which solves 10 of 10 seeds on one CPU
     # core in 15 minutes at 64 samples per env step, run on the accelerator; all host cores
     # (the form keeps one by default, and compilation uses several).
     "cpu_form": "--recipe cpu --cpu_cores all --log_every 16000 --eval_every 96000",
@@ -63,6 +63,11 @@ SETTINGS: dict[str, str] = {
     "cpu_form@256envs+lookahead": "--recipe cpu --cpu_cores all --num_envs 256 "
     "--learner.batch_size 1024 --learner.noise_decay_steps 3750 --log_every 25600 "
     "--eval_every 102400 --tank.passivity lookahead",
+    # With the twin critics that the CPU form had until it dropped them (on the 2-core CPU
+    # the form steps 1.65x faster without them).
+    "cpu_form@256envs+twin": "--recipe cpu --cpu_cores all --num_envs 256 "
+    "--learner.batch_size 1024 --learner.noise_decay_steps 3750 --log_every 25600 "
+    "--eval_every 102400 --learner.twin_critic true",
     "fast@4096envs": f"--num_envs 4096 --learner.batch_size 8192 --learner.updates_per_step 4 "
     f"{_FAST} --learner.buffer_capacity 4096000",
 }

@@ -74,17 +74,18 @@ RECIPES: dict[str, dict[str, dict]] = {
 # of 512-256-128 / 400-300 networks; on a 2-core CPU that is 0.5 s an iteration
 # (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
 # The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
-# 128 per iteration (half an update per env step), 128-128 networks, twin critics and
-# 3-step returns, LayerNorm in both networks, learning rates of 1e-3 and gamma 0.97. On a
-# 2-core CPU 5 of 10 seeds reached 90% eval success within 15 minutes (with gamma 0.99 none of
-# three did). README's table gives every run
-# (benchmarks/results/reacher2d-train-cpu-2core-*); ``nebjax train`` also keeps the CPU form
+# 128 per iteration (half an update per env step), 128-128 networks, one critic and 3-step
+# returns, LayerNorm in both networks, learning rates of 1e-3 and gamma 0.97, 1.92M steps
+# (about 15 minutes on one core of a 2-core CPU). With twin critics it solved 8 of 10 seeds
+# within 15 minutes there; without them an iteration takes 0.6 times as long and every seed
+# of ten solved (README's tables give every run,
+# benchmarks/results/reacher2d-train-cpu-2core-*). ``nebjax train`` also keeps the CPU form
 # on one core (``--cpu_cores``).
 CPU_RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
             "num_envs": 32,
-            "total_steps": 1_536_000,
+            "total_steps": 1_920_000,
             "log_every": 16_000,
             "eval_every": 96_000,
             "eval_envs": 200,
@@ -99,7 +100,7 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
             "actor_hidden": (128, 128),
             "critic_hidden": (128, 128),
             "layer_norm": True,
-            "twin_critic": True,
+            "twin_critic": False,
             "n_step": 3,
             "noise_decay_steps": 30_000,
             "buffer_capacity": 1_024_000,
