@@ -31,6 +31,13 @@ _FAST = (
     "--learner.actor_lr 3e-4 --learner.critic_lr 3e-4 --learner.noise_spread 0.5 "
     "--learner.noise_decay_steps 2000"
 )
+# The CPU form at 256 envs: batch 1024 and the noise decay in iterations scaled so that the
+# samples per env step and the noise schedule per env step stay the form's.
+_CPU_FORM_256 = (
+    "--recipe cpu --cpu_cores all --num_envs 256 --learner.batch_size 1024 "
+    "--learner.noise_decay_steps 3750 --log_every 25600 --eval_every 102400"
+)
+
 SETTINGS: dict[str, str] = {
     "recipe": "",
     # LayerNorm alone: on the 2-core CPU the CPU form reached 39.5% success in 15 min with it, 2.5%
@@ -58,16 +65,11 @@ SETTINGS: dict[str, str] = {
     # (the form keeps one by default, and compilation uses several).
     "cpu_form": "--recipe cpu --cpu_cores all --log_every 16000 --eval_every 96000",
     # The same samples per env step and noise schedule per env step over 8x the envs.
-    "cpu_form@256envs": "--recipe cpu --cpu_cores all --num_envs 256 --learner.batch_size 1024 "
-    "--learner.noise_decay_steps 3750 --log_every 25600 --eval_every 102400",
-    "cpu_form@256envs+lookahead": "--recipe cpu --cpu_cores all --num_envs 256 "
-    "--learner.batch_size 1024 --learner.noise_decay_steps 3750 --log_every 25600 "
-    "--eval_every 102400 --tank.passivity lookahead",
+    "cpu_form@256envs": _CPU_FORM_256,
+    "cpu_form@256envs+lookahead": f"{_CPU_FORM_256} --tank.passivity lookahead",
     # With the twin critics that the CPU form had until it dropped them (on the 2-core CPU
-    # the form steps 1.65x faster without them).
-    "cpu_form@256envs+twin": "--recipe cpu --cpu_cores all --num_envs 256 "
-    "--learner.batch_size 1024 --learner.noise_decay_steps 3750 --log_every 25600 "
-    "--eval_every 102400 --learner.twin_critic true",
+    # the form steps 1.64x faster without them).
+    "cpu_form@256envs+twin": f"{_CPU_FORM_256} --learner.twin_critic true",
     "fast@4096envs": f"--num_envs 4096 --learner.batch_size 8192 --learner.updates_per_step 4 "
     f"{_FAST} --learner.buffer_capacity 4096000",
 }
