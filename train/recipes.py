@@ -43,13 +43,18 @@ RECIPES: dict[str, dict[str, dict]] = {
     },
     # Experiment 2: Table 4.2 with batch 512 (Ch. 5), adapted for many envs as the reacher's
     # was: actor lr 1e-4, tau 0.005, rewards x0.1 (the +-500 end rewards become +-50), noise
-    # 0.2 -> 0.05 over 4,000 of 8,000 iterations. 512 envs per run and 8 updates per step keep
-    # the 12 runs of the Table 5.2 study (3 K x 4 seeds, one program) within minutes on a GPU.
+    # 0.2 -> 0.05 over the first half of the run (1,000 of 2,000 iterations). 2048 envs per
+    # run and 32 updates per step: the 12 runs of the Table 5.2 study (3 K x 4 seeds, one
+    # program) are 24,576 envs, where on an H200 the env steps at 78k env-steps/s against 57k
+    # at 12 x 512 (benchmarks/results/arm1d-h200/), and the gradient steps per env step (and
+    # so their count) are those of the earlier 512-env form. The study then trained at 64k
+    # env-steps/s and had 3 of its 12 runs at 90% eval success by half its steps
+    # (benchmarks/results/table5.2-h200-partial-2048envs/).
     "arm1d_push": {
         "train": {
-            "num_envs": 512,
+            "num_envs": 2048,
             "total_steps": 4_096_000,
-            "log_every": 51_200,
+            "log_every": 102_400,
             "eval_every": 1_024_000,
             "eval_envs": 500,
             "checkpoint_every": 4_096_000,
@@ -57,12 +62,12 @@ RECIPES: dict[str, dict[str, dict]] = {
         "learner": {
             "actor_lr": 1e-4,
             "batch_size": 512,
-            "updates_per_step": 8,
+            "updates_per_step": 32,
             "tau": 0.005,
             "reward_scale": 0.1,
             "noise_scale": 0.2,
             "noise_final_scale": 0.05,
-            "noise_decay_steps": 4_000,
+            "noise_decay_steps": 1_000,
             "buffer_capacity": 1_024_000,
         },
     },
