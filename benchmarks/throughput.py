@@ -26,7 +26,6 @@ import time
 import jax
 import jax.numpy as jnp
 from brax.envs.wrappers.training import EpisodeWrapper
-from mujoco import mjx
 
 import envs
 from benchmarks.common import (
@@ -59,9 +58,8 @@ def variants(name: str, wanted: tuple[str, ...] = VARIANTS) -> tuple[dict, int]:
     neb_plain = envs.make(name, augment_obs=False, augment_reward=False)
     neb = envs.make(name)
 
-    def engine_step(data, action):
-        data = data.replace(ctrl=action)
-        return jax.lax.fori_loop(0, bare.n_substeps, lambda _, d: mjx.step(bare.mjx_model, d), data)
+    def engine_step(data, action):  # the task's physics alone, at its matmul precision
+        return bare.pipeline_step(data, action)
 
     # What the training loop steps: time limit and a fresh-key reset of every finished env.
     training = AutoResetWrapper(EpisodeWrapper(neb, envs.spec(name).episode_length, 1))

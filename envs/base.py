@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from importlib import resources
 
@@ -22,7 +23,17 @@ def load_asset(name: str) -> str:
 
 
 class MjxEnv(Env):
-    """Holds a MuJoCo model, its MJX copy and the number of physics substeps per action."""
+    """Holds a MuJoCo model, its MJX copy and the number of physics substeps per action.
+
+    Matmul precision is scoped: the physics (every ``mjx.forward`` and ``mjx.step`` of
+    :meth:`pipeline_init` and :meth:`pipeline_step`) is traced under
+    ``jax.default_matmul_precision(matmul_precision)``, ``"float32"`` by default, while the
+    learner's networks keep JAX's default, which lets a GPU compute float32 dots in
+    TensorFloat32 (10 mantissa bits). On a CPU both are float32. ``None`` (set on the class
+    or an instance) leaves the physics at JAX's default too.
+    """
+
+    matmul_precision: str | None = "float32"
 
     def __init__(self, xml: str, n_substeps: int):
         if n_substeps < 1:
@@ -36,15 +47,25 @@ class MjxEnv(Env):
         """Control period in seconds: ``timestep * n_substeps``."""
         return float(self.mj_model.opt.timestep) * self.n_substeps
 
+    def physics_precision(self) -> contextlib.AbstractContextManager:
+        """The context the physics is traced in (see the class doc)."""
+        if self.matmul_precision is None:
+            return contextlib.nullcontext()
+        return jax.default_matmul_precision(self.matmul_precision)
+
     def pipeline_init(self, qpos: jax.Array, qvel: jax.Array, **fields) -> mjx.Data:
         """``mjx.Data`` at the given state, with positions-dependent quantities computed."""
         data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
-        return mjx.forward(self.mjx_model, data)
+        with self.physics_precision():
+            return mjx.forward(self.mjx_model, data)
 
     def pipeline_step(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
         """``n_substeps`` calls of ``mjx.step`` with the control held (zero-order hold)."""
         data = data.replace(ctrl=ctrl)
-        return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+        with self.physics_precision():
+            return jax.lax.fori_loop(
+                0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data
+            )
 
     @functools.cached_property
     def observation_size(self) -> int:
