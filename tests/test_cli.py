@@ -63,10 +63,33 @@ def test_recipe_has_a_cpu_form_chosen_by_the_device(capsys, monkeypatch):
         assert r["learner"]["buffer_capacity"] % tc.num_envs == 0
     assert cli.main(["train", "--recipe", "cpu", "--help"]) == 0
     assert "--num_envs 32 (recipe)" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="--recipe must be auto, accelerator or cpu"):
+    with pytest.raises(SystemExit, match="--recipe must be auto, accelerator, cpu or thesis"):
         cli.main(["train", "--recipe", "gpu", "--help"])
     with pytest.raises(ValueError, match="recipe device"):
         recipe("reacher2d", "tpu")
+
+
+def test_the_thesis_recipe_is_table_4_2_with_one_env(capsys):
+    for name in ("reacher2d", "arm1d_push", "halfcheetah"):
+        r = recipe(name, "thesis")
+        tc = TrainConfig(env=name, **r["train"])
+        lc = LearnerConfig(**r["learner"])
+        assert tc.num_envs == 1 and lc.updates_per_step == 1  # one gradient step per env step
+        # Table 4.2 (thesis-models.md): whatever the experiment, only batch and buffer vary.
+        assert (lc.actor_lr, lc.critic_lr, lc.gamma, lc.tau) == (1e-3, 1e-3, 0.99, 0.001)
+        assert lc.actor_hidden == (512, 256, 128) and lc.critic_hidden == (400, 300)
+        assert lc.reward_scale == 1.0 and lc.noise_decay_steps == 0
+        assert not (lc.layer_norm or lc.twin_critic) and lc.n_step == 1
+    assert recipe("reacher2d", "thesis")["train"]["total_steps"] == 5000 * 200
+    assert LearnerConfig(**recipe("reacher2d", "thesis")["learner"]).batch_size == 256
+    assert LearnerConfig(**recipe("arm1d_push", "thesis")["learner"]).batch_size == 512
+    assert recipe("arm1d_push", "thesis")["train"]["total_steps"] == 10000 * 200
+    assert recipe("halfcheetah", "thesis")["learner"]["buffer_capacity"] == 20_000
+    train, learner, *_ = cli.resolve_train_flags(["--env", "reacher2d"], None, "thesis")
+    assert train["num_envs"] == 1 and learner == {}
+    assert cli.main(["train", "--recipe", "thesis", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "--num_envs 1 (recipe)" in out and "--learner.batch_size 256 " in out
 
 
 def test_cpu_cores_keeps_one_core_with_the_cpu_recipe_only(monkeypatch, tmp_path):

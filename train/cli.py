@@ -31,7 +31,7 @@ from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
 from train.recipes import (
     CPU_RECIPES,
-    RECIPE_DEVICES,
+    RECIPE_FORMS,
     default_recipe_device,
     fit_intervals,
     recipe,
@@ -263,8 +263,8 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
         "evaluates and checkpoints)",
         f"  {'--overwrite':<44s}replace the run already in --out DIR",
         f"  {'--devices N':<44s}use only the first N devices",
-        f"  {'--recipe auto|accelerator|cpu':<44s}the recipe's form (auto: {device}, for the "
-        "device JAX will use)",
+        f"  {'--recipe auto|accelerator|cpu|thesis':<44s}the recipe's form (auto: the "
+        "device JAX will use; thesis: one env and Table 4.2's learner, the thesis's run)",
         f"  {'--cpu_cores auto|all|N':<44s}CPU cores the process may use (auto: 1 with a "
         "task's cpu recipe form, else all; see README)",
         f"  {'--compile_cache auto|off|DIR':<44s}JAX's persistent compilation cache (auto: "
@@ -415,10 +415,9 @@ def _recipe_device(choice: str) -> str:
     """``--recipe``: ``auto`` is the device JAX will use (:func:`default_recipe_device`)."""
     if choice == "auto":
         return default_recipe_device()
-    if choice not in RECIPE_DEVICES:
-        raise SystemExit(
-            f"nebjax: error: --recipe must be auto, {' or '.join(RECIPE_DEVICES)}, got {choice!r}"
-        )
+    if choice not in RECIPE_FORMS:
+        forms = ", ".join(RECIPE_FORMS[:-1]) + f" or {RECIPE_FORMS[-1]}"
+        raise SystemExit(f"nebjax: error: --recipe must be auto, {forms}, got {choice!r}")
     return choice
 
 
@@ -556,7 +555,9 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         run_dir = _prepare_run_dir(args)
         if notes:
             print(f"nebjax: fitted to this run's {tc.total_steps} steps: {'; '.join(notes)}")
-        if not saved and has_cpu_form:
+        if not saved and device == "thesis":
+            print(f"nebjax: {tc.env}'s thesis recipe (one env, Table 4.2's learner)")
+        elif not saved and has_cpu_form:
             other = "accelerator" if device == "cpu" else "cpu"
             print(f"nebjax: {tc.env}'s {device} recipe (--recipe {other} for the other form)")
         if kept is not None:

@@ -113,14 +113,60 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
     },
 }
 
+# The thesis's own training (``--recipe thesis``): one env, one gradient step per env step,
+# and the learner of Table 4.2, which is :class:`train.ddpg.LearnerConfig`'s defaults
+# (Adam 1e-3 for both networks, gamma 0.99, tau 0.001, batch 256, 512-256-128 / 400-300),
+# with each experiment's batch and run length (thesis-models.md): the reacher 5000 episodes
+# of 200 steps; the arm batch 512 and 10000 episodes of 200 steps; HalfCheetah 200,000 env
+# steps into a 20,000-transition FIFO buffer (the Fig. 6.2 study). No decaying noise and no
+# reward scaling: neither is in the thesis.
+THESIS_RECIPES: dict[str, dict[str, dict]] = {
+    "reacher2d": {
+        "train": {
+            "num_envs": 1,
+            "total_steps": 1_000_000,
+            "log_every": 10_000,
+            "eval_every": 100_000,
+            "checkpoint_every": 100_000,
+        },
+        "learner": {},
+    },
+    "arm1d_push": {
+        "train": {
+            "num_envs": 1,
+            "total_steps": 2_000_000,
+            "log_every": 10_000,
+            "eval_every": 200_000,
+            "checkpoint_every": 200_000,
+        },
+        "learner": {"batch_size": 512},
+    },
+    "halfcheetah": {
+        "train": {
+            "num_envs": 1,
+            "total_steps": 200_000,
+            "log_every": 10_000,
+            "eval_every": 20_000,
+            "checkpoint_every": 100_000,
+        },
+        "learner": {"buffer_capacity": 20_000},
+    },
+}
+
 RECIPE_DEVICES = ("accelerator", "cpu")
+# Every form ``--recipe`` accepts: a device's, and the thesis's own.
+RECIPE_FORMS = (*RECIPE_DEVICES, "thesis")
 
 
 def recipe(env: str, device: str = "accelerator") -> dict[str, dict]:
     """The env's recipe, ``{"train": {...}, "learner": {...}}`` (empty dicts if it has none),
-    for an ``"accelerator"`` (GPU, TPU) or with its ``"cpu"`` values (:data:`CPU_RECIPES`)."""
-    if device not in RECIPE_DEVICES:
-        raise ValueError(f"recipe device must be one of {RECIPE_DEVICES}, got {device!r}")
+    for an ``"accelerator"`` (GPU, TPU), with its ``"cpu"`` values (:data:`CPU_RECIPES`), or
+    the ``"thesis"``'s own training (:data:`THESIS_RECIPES`, in place of the recipe)."""
+    if device not in RECIPE_FORMS:
+        raise ValueError(f"recipe device must be one of {RECIPE_FORMS}, got {device!r}")
+    if device == "thesis":
+        r = THESIS_RECIPES.get(env, {})
+        return {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
     r = RECIPES.get(env, {})
     out = {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
     if device == "cpu":
