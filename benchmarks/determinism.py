@@ -11,7 +11,8 @@ speed (env steps/s over the chunks after the first, which holds the compile). Th
   programs;
 - ``deterministic``: with ``--deterministic true`` (XLA's deterministic kernels);
 - ``cached``: as given, but both runs share one fresh compilation cache: the second loads the
-  programs the first compiled, so autotuning cannot pick different kernels for it. A pair
+  programs the first compiled (those that took JAX's minimum compile time to be cached, as
+  the training chunk does), so autotuning cannot pick different kernels for them. A pair
   that still differs differs while it runs (a scatter-add's atomics, for one), not in
   compilation.
 
