@@ -212,15 +212,12 @@ class Arm1D(MjxEnv):
         """``mjx.Data`` at the given state, forward-computed with the boxes' masses."""
         model = self.mjx_model if box_mass is None else self.model_for(box_mass)
         data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
-        with self.physics_precision():
-            return mjx.forward(model, data)
+        return self.forward(model, data)
 
     def pipeline_step(self, data: mjx.Data, ctrl: jax.Array, box_mass=None) -> mjx.Data:
         """``n_substeps`` calls of ``mjx.step`` with the control held, on the masses' model."""
         model = self.mjx_model if box_mass is None else self.model_for(box_mass)
-        data = data.replace(ctrl=ctrl)
-        with self.physics_precision():
-            return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
+        return self.substeps(model, data.replace(ctrl=ctrl))
 
     # ---- task ------------------------------------------------------------------------------
     def distance(self, q: jax.Array) -> jax.Array:

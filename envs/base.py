@@ -25,8 +25,8 @@ def load_asset(name: str) -> str:
 class MjxEnv(Env):
     """Holds a MuJoCo model, its MJX copy and the number of physics substeps per action.
 
-    Matmul precision is scoped: the physics (every ``mjx.forward`` and ``mjx.step`` of
-    :meth:`pipeline_init` and :meth:`pipeline_step`) is traced under
+    Matmul precision is scoped: the physics (:meth:`forward` and :meth:`substeps`, which
+    :meth:`pipeline_init` and :meth:`pipeline_step` call) is traced under
     ``jax.default_matmul_precision(matmul_precision)``, ``"float32"`` by default, while the
     learner's networks keep JAX's default, which lets a GPU compute float32 dots in
     TensorFloat32 (10 mantissa bits). On a CPU both are float32. ``None`` (set on the class
@@ -53,19 +53,24 @@ class MjxEnv(Env):
             return contextlib.nullcontext()
         return jax.default_matmul_precision(self.matmul_precision)
 
+    def forward(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
+        """``mjx.forward`` on ``model``, at the physics' precision."""
+        with self.physics_precision():
+            return mjx.forward(model, data)
+
+    def substeps(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
+        """``n_substeps`` calls of ``mjx.step`` on ``model``, at the physics' precision."""
+        with self.physics_precision():
+            return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
+
     def pipeline_init(self, qpos: jax.Array, qvel: jax.Array, **fields) -> mjx.Data:
         """``mjx.Data`` at the given state, with positions-dependent quantities computed."""
         data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
-        with self.physics_precision():
-            return mjx.forward(self.mjx_model, data)
+        return self.forward(self.mjx_model, data)
 
     def pipeline_step(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
         """``n_substeps`` calls of ``mjx.step`` with the control held (zero-order hold)."""
-        data = data.replace(ctrl=ctrl)
-        with self.physics_precision():
-            return jax.lax.fori_loop(
-                0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data
-            )
+        return self.substeps(self.mjx_model, data.replace(ctrl=ctrl))
 
     @functools.cached_property
     def observation_size(self) -> int:

@@ -164,10 +164,7 @@ def recipe(env: str, device: str = "accelerator") -> dict[str, dict]:
     the ``"thesis"``'s own training (:data:`THESIS_RECIPES`, in place of the recipe)."""
     if device not in RECIPE_FORMS:
         raise ValueError(f"recipe device must be one of {RECIPE_FORMS}, got {device!r}")
-    if device == "thesis":
-        r = THESIS_RECIPES.get(env, {})
-        return {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
-    r = RECIPES.get(env, {})
+    r = (THESIS_RECIPES if device == "thesis" else RECIPES).get(env, {})
     out = {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
     if device == "cpu":
         for group, values in CPU_RECIPES.get(env, {}).items():
