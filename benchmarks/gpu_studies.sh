@@ -22,6 +22,11 @@
 #              (python -m benchmarks.iteration_profile), OUT/iteration-profile.json
 #   ablation   the reacher's time-to-solve under learner settings, 5 seeds each
 #              (python -m benchmarks.ablation; ABLATION_FLAGS="--only recipe,fast"), OUT/ablation
+#   reproduce  nebjax reproduce $REPRODUCE_FLAGS (e.g. "--only table5.2 --max_seconds 480"), its
+#              report in $REPRODUCE_OUT (runs/reproduce-report) and its trainings in
+#              $REPRODUCE_WORK (runs/reproduce), both kept on the machine between calls;
+#              OUT/reproduce.tgz (the report folder and the trainings' metrics) is rewritten
+#              every 20 s, so that a cut-off call still returns what it had
 # Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
 set -euo pipefail
 out=${1:?usage: bash benchmarks/gpu_studies.sh OUT STUDY...}
@@ -88,6 +93,23 @@ for study in "$@"; do
       ;;
     ablation)
       python3 -m benchmarks.ablation --out "$out/ablation" ${ABLATION_FLAGS:-}
+      ;;
+    reproduce)
+      report=${REPRODUCE_OUT:-runs/reproduce-report}
+      work=${REPRODUCE_WORK:-runs/reproduce}
+      mkdir -p "$report" "$work" "$out"
+      snapshot() {
+        # shellcheck disable=SC2046
+        tar czf "$out/reproduce.tgz.part" "$report" $(ls "$work"/*/metrics.jsonl 2>/dev/null) \
+          2>/dev/null && mv "$out/reproduce.tgz.part" "$out/reproduce.tgz"
+      }
+      (while sleep 20; do snapshot || true; done) &
+      copier=$!
+      # shellcheck disable=SC2086
+      python3 -m train.cli reproduce --out "$report" --work "$work" ${REPRODUCE_FLAGS:-} 2>&1 \
+        | tr '\r' '\n' | grep --line-buffered -v '^ *[0-9]*%|' || true
+      kill $copier
+      snapshot || true
       ;;
     *) echo "unknown study $study" >&2; exit 2 ;;
   esac

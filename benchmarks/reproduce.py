@@ -1,6 +1,7 @@
 """``nebjax reproduce``: the thesis's results regenerated and set beside the thesis's values.
 
     nebjax reproduce --out DIR [--only ITEM,...] [--budget full|smoke] [--force]
+                     [--max_seconds S]
 
 Items (each several seeds in one vmapped program; each writes ``DIR/ITEM/result.json`` and
 its plots, and a rerun skips an item whose ``result.json`` exists unless ``--force``):
@@ -23,6 +24,12 @@ over seeds, and a verdict: "reproduced" only where the 95% interval of the thesi
 (a rise, a difference between settings) lies on the thesis's side of zero. ``--budget smoke``
 shrinks every budget to a few hundred steps (the CPU test of every item's code path; its
 numbers mean nothing).
+
+Every training (``fig4.6-4.7``, ``fig4.10``, ``table5.2``) is resumable: ``--max_seconds S``
+stops each one after ``S`` seconds and leaves its item unfinished (no ``result.json``; the
+report says so), and the same command run again continues the run from its last
+checkpoint in ``--work``, so an item longer than one sitting takes several. A run that
+finished before is not trained again, except by ``--force`` on an item with a result.
 """
 
 from __future__ import annotations
@@ -82,14 +89,61 @@ BUDGETS = {
 }
 
 
-def train(run_dir: str, flags: list[str]) -> float:
-    """``nebjax train`` in its own process, as a user runs it; its wall-clock."""
-    cmd = [sys.executable, "-m", "train.cli", "train", *flags, "--out", run_dir, "--overwrite"]
-    print("  nebjax " + " ".join(cmd[3:]), flush=True)
+class Unfinished(Exception):
+    """An item's training stopped at ``--max_seconds``; the same command continues it."""
+
+
+_SECONDS = "reproduce_seconds.json"  # in a run's folder: its trainings' wall-clock so far
+
+
+def _train_seconds(run_dir: str) -> float:
+    path = os.path.join(run_dir, _SECONDS)
+    return json.load(open(path))["seconds"] if os.path.exists(path) else 0.0
+
+
+def _reset_train_seconds(run_dir: str) -> None:
+    if os.path.exists(os.path.join(run_dir, _SECONDS)):
+        os.remove(os.path.join(run_dir, _SECONDS))
+
+
+def _add_train_seconds(run_dir: str, seconds: float) -> float:
+    total = _train_seconds(run_dir) + seconds
+    if os.path.isdir(run_dir):
+        write_json(os.path.join(run_dir, _SECONDS), {"seconds": total})
+    return total
+
+
+def train(run_dir: str, flags: list[str], max_seconds: float = 0.0, fresh: bool = False) -> float:
+    """``nebjax train`` in its own process, as a user runs it; the wall-clock of every such
+    process the run took. A run with a checkpoint is continued (``--resume``) where it
+    stopped before its total steps and not trained again where it finished, unless
+    ``fresh``; ``max_seconds`` stops the training there and raises :class:`Unfinished` if
+    it has not finished."""
+    from benchmarks.affordance import cut_off, has_checkpoint
+
+    limit = ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
+    if fresh or not has_checkpoint(run_dir):
+        _reset_train_seconds(run_dir)
+        cmd = ["train", *flags, "--out", run_dir, "--overwrite", *limit]
+    elif cut_off(run_dir) is None:
+        print(f"  {run_dir}: trained before", flush=True)
+        return _train_seconds(run_dir)
+    else:
+        cmd = ["train", "--resume", run_dir, *limit]
+    print("  nebjax " + " ".join(cmd), flush=True)
     t0 = time.time()
-    if subprocess.run(cmd).returncode:
-        raise RuntimeError(f"training failed: {' '.join(cmd[3:])}")
-    return time.time() - t0
+    code = subprocess.run([sys.executable, "-m", "train.cli", *cmd]).returncode
+    seconds = _add_train_seconds(run_dir, time.time() - t0)
+    if code:
+        raise RuntimeError(f"training failed: nebjax {' '.join(cmd)}")
+    step = cut_off(run_dir)
+    if step is not None:
+        raise Unfinished(_progress(run_dir))
+    return seconds
+
+
+def _total_steps(run_dir: str) -> int:
+    return read_config(run_dir)["train"]["total_steps"]
 
 
 def _per_run(value, runs: int) -> np.ndarray:
@@ -121,10 +175,12 @@ def _keep_logs(run_dir: str, out: str) -> None:
             shutil.copy(os.path.join(run_dir, name), os.path.join(out, name))
 
 
-def item_training(out: str, budget: dict, run_dir: str) -> dict:
+def item_training(
+    out: str, budget: dict, run_dir: str, max_seconds: float = 0.0, fresh: bool = False
+) -> dict:
     import envs
 
-    seconds = train(run_dir, ["--env", "reacher2d", *budget["reacher"]])
+    seconds = train(run_dir, ["--env", "reacher2d", *budget["reacher"]], max_seconds, fresh)
     _keep_logs(run_dir, out)
     rows = read_rows(run_dir)
     config = read_config(run_dir)
@@ -273,9 +329,11 @@ def _plot_obstacles(path, energy, touched, trainer):
     plt.close(fig)
 
 
-def item_power(out: str, budget: dict, run_dir: str) -> dict:
+def item_power(
+    out: str, budget: dict, run_dir: str, max_seconds: float = 0.0, fresh: bool = False
+) -> dict:
     flags = ["--env", "reacher2d", "--sweep", "k=8,1000", "--env.omega_max", "0"]
-    seconds = train(run_dir, flags + budget["power"])
+    seconds = train(run_dir, flags + budget["power"], max_seconds, fresh)
     _keep_logs(run_dir, out)
     rows = read_rows(run_dir)
     config = read_config(run_dir)
@@ -310,12 +368,29 @@ def item_power(out: str, budget: dict, run_dir: str) -> dict:
     }
 
 
-def item_table52(out: str, budget: dict, run_dir: str) -> dict:
+def item_table52(
+    out: str, budget: dict, run_dir: str, max_seconds: float = 0.0, fresh: bool = False
+) -> dict:
+    """The study of :mod:`benchmarks.affordance`, its training continued (``--resume``) from
+    ``run_dir``'s checkpoint unless ``fresh``."""
     from benchmarks import affordance
 
-    if affordance.main(["--out", out, "--run_dir", run_dir, *budget["table5.2"]]):
+    limit = ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
+    stale = os.path.join(out, "soft_limit.json")
+    if os.path.exists(stale):  # a --force rerun: the measurement below writes it again
+        os.remove(stale)
+    if fresh:
+        _reset_train_seconds(run_dir)
+    resume = [] if fresh else ["--resume"]
+    argv = ["--out", out, "--run_dir", run_dir, *resume, *budget["table5.2"], *limit]
+    t0 = time.time()
+    if affordance.main(argv):
         raise RuntimeError("the Table 5.2 study failed")
-    s = json.load(open(os.path.join(out, "soft_limit.json")))
+    if not os.path.exists(stale):
+        _add_train_seconds(run_dir, time.time() - t0)
+        raise Unfinished(_progress(run_dir))
+    s = json.load(open(stale))
+    train_seconds = _add_train_seconds(run_dir, s["train_seconds"] or 0.0)
     parts, close = [], []
     for k, v in s["per_k"].items():
         parts.append(f"K={k}: {_ci(v)} kg (thesis {v['thesis']})")
@@ -328,6 +403,8 @@ def item_table52(out: str, budget: dict, run_dir: str) -> dict:
         "thesis": "soft mass limit rises with K: 2.5 / 2.6 / 3.0 kg for K = 1.5 / 2.0 / 2.5",
         "value": "; ".join(parts),
         "verdict": "reproduced" if rising and all(close) else "differs (see soft_limit.json)",
+        "train_seconds": train_seconds,
+        "measure_seconds": s["measure_seconds"],
         "files": ["soft_limit.json", "push_share.png"],
     }
 
@@ -411,23 +488,31 @@ def _ci(s: dict, pct: bool = False) -> str:
     return f"{f(s['mean'])} [{f(s['low'])}, {f(s['high'])}]"
 
 
-def report(out: str, results: dict, device: dict, budget: str) -> str:
+def report(
+    out: str, results: dict, device: dict, budget: str, unfinished: dict | None = None
+) -> str:
+    """``out/report.md``: every item's row, with the device that produced it (items done by
+    earlier commands may come from other devices)."""
+    unfinished = unfinished or {}
     lines = [
         "# nebjax reproduce",
         "",
-        f"Device: {device['device']}; budget `{budget}`; "
+        f"Written on {device['device']}; budget `{budget}`; "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
         "Values: mean with a 95% Student-t interval over seeds in brackets.",
         "",
-        "| item | thesis | nebjax | verdict |",
-        "|---|---|---|---|",
+        "| item | thesis | nebjax | verdict | device |",
+        "|---|---|---|---|---|",
     ]
     for item in ITEMS:
         r = results.get(item)
         if r:
-            lines.append(f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} |")
+            where = r.get("device", {}).get("device", "")
+            lines.append(f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} | {where} |")
+        elif item in unfinished:
+            lines.append(f"| {item} | | unfinished: {unfinished[item]} | | |")
         else:
-            lines.append(f"| {item} | | not run | |")
+            lines.append(f"| {item} | | not run | | |")
     for item in ITEMS:
         r = results.get(item)
         if not r:
@@ -454,12 +539,21 @@ def main(argv=None) -> int:
     p.add_argument("--budget", default="full", choices=list(BUDGETS))
     p.add_argument("--force", action="store_true", help="rerun items that have a result")
     p.add_argument(
+        "--max_seconds",
+        type=float,
+        default=0.0,
+        help="stop each item's training after this many seconds, the item left unfinished; "
+        "the same command again continues it (0: no limit)",
+    )
+    p.add_argument(
         "--work",
         default=os.path.join("runs", "reproduce"),
         help="where the training runs and their checkpoints go (not in the report folder)",
     )
     args = p.parse_args(argv)
     items = parse_only(p, args.only, ITEMS, "items")
+    if not args.max_seconds >= 0:
+        p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
     budget = BUDGETS[args.budget]
     for flag, folder in (("--out", args.out), ("--work", args.work)):
         if os.path.exists(folder) and not os.path.isdir(folder):
@@ -470,45 +564,85 @@ def main(argv=None) -> int:
         path = os.path.join(args.out, item, "result.json")
         if os.path.exists(path):
             results[item] = json.load(open(path))
+    training = os.path.join(args.work, "fig4.6-4.7")
+    unfinished = {  # trainings an earlier command left unfinished, also where not rerun now
+        item: _progress(os.path.join(args.work, item))
+        for item in ("fig4.6-4.7", "fig4.10", "table5.2")
+        if item not in results and _stopped(os.path.join(args.work, item))
+    }
+    for item in ("fig4.8", "fig4.9"):
+        done = os.path.exists(os.path.join(args.out, item, "result.json")) and not args.force
+        if item in items and not done and "fig4.6-4.7" not in items and not _finished(training):
+            p.error(
+                f"{item} evaluates the fig4.6-4.7 run in --work {args.work}: "
+                "run (or finish) that first"
+            )
     # Device memory grows on demand, in this process (evaluations) and in the training and
     # study processes it starts, which need their share of the device beside it.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     device = device_info()
-    training = os.path.join(args.work, "fig4.6-4.7")
     for item in [i for i in ITEMS if i in items]:
         path = os.path.join(args.out, item, "result.json")
         if os.path.exists(path) and not args.force:
             print(f"== {item}: done before ({path}); --force reruns it", flush=True)
             continue
-        needs_training = item in ("fig4.8", "fig4.9")
-        if needs_training and not os.path.exists(os.path.join(training, "checkpoints")):
-            p.error(f"{item} evaluates the fig4.6-4.7 run in --work {args.work}: run that first")
+        if item in ("fig4.8", "fig4.9") and not _finished(training):
+            unfinished[item] = "waits for fig4.6-4.7's training"
+            print(f"== {item}: {unfinished[item]}", flush=True)
+            continue
         print(f"== {item}", flush=True)
         out = os.path.join(args.out, item)
         os.makedirs(out, exist_ok=True)
         t0 = time.time()
         run_dir = os.path.join(args.work, item)
-        if item == "fig4.6-4.7":
-            r = item_training(out, budget, run_dir)
-        elif item == "fig4.8":
-            r = item_tracking(out, budget, training)
-        elif item == "fig4.9":
-            r = item_obstacles(out, budget, training)
-        elif item == "fig4.10":
-            r = item_power(out, budget, run_dir)
-        elif item == "table5.2":
-            r = item_table52(out, budget, run_dir)
-        else:
-            r = item_fig62(out, budget)
+        fresh = os.path.exists(path)  # --force: its training starts again too
+        try:
+            if item == "fig4.6-4.7":
+                r = item_training(out, budget, run_dir, args.max_seconds, fresh)
+            elif item == "fig4.8":
+                r = item_tracking(out, budget, training)
+            elif item == "fig4.9":
+                r = item_obstacles(out, budget, training)
+            elif item == "fig4.10":
+                r = item_power(out, budget, run_dir, args.max_seconds, fresh)
+            elif item == "table5.2":
+                r = item_table52(out, budget, run_dir, args.max_seconds, fresh)
+            else:
+                r = item_fig62(out, budget)
+        except Unfinished as e:  # its training, stopped at --max_seconds
+            unfinished[item] = str(e)
+            report(args.out, results, device, args.budget, unfinished)
+            print(f"  {item}: unfinished, {e}; the same command continues it", flush=True)
+            continue
         r["seconds"] = time.time() - t0
         r["device"] = device
         r["budget"] = args.budget
         write_json(path, r)
         results[item] = r
-        report(args.out, results, device, args.budget)
+        report(args.out, results, device, args.budget, unfinished)
         print(f"  {item}: {r['value']} -> {r['verdict']} ({r['seconds']:.0f} s)", flush=True)
-    print(report(args.out, results, device, args.budget))
+    print(report(args.out, results, device, args.budget, unfinished))
     return 0
+
+
+def _stopped(run_dir: str) -> bool:
+    """Whether ``run_dir`` holds a checkpoint of a training stopped before its end."""
+    from benchmarks.affordance import cut_off, has_checkpoint
+
+    return has_checkpoint(run_dir) and cut_off(run_dir) is not None
+
+
+def _progress(run_dir: str) -> str:
+    from benchmarks.affordance import cut_off
+
+    return f"training stopped at step {cut_off(run_dir)} of {_total_steps(run_dir)}"
+
+
+def _finished(run_dir: str) -> bool:
+    """Whether ``run_dir`` holds a checkpoint of a training that reached its end."""
+    from benchmarks.affordance import cut_off, has_checkpoint
+
+    return has_checkpoint(run_dir) and cut_off(run_dir) is None
 
 
 if __name__ == "__main__":
