@@ -240,27 +240,46 @@ def main(argv=None) -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--variants", default=",".join(VARIANTS))
     p.add_argument("--compile_workers", type=int, default=1)
+    p.add_argument(
+        "--physics_precision",
+        default="float32",
+        choices=["float32", "default"],
+        help="matmul precision the physics is traced at (envs.base.MjxEnv.matmul_precision); "
+        "default: JAX's (TensorFloat32 dots on a GPU), to measure what float32 costs",
+    )
     args = p.parse_args(argv)
     names = tuple(args.variants.split(","))
     known = VARIANTS + OPTIONAL_VARIANTS
     unknown = [v for v in names if v not in known]
     if unknown:
         p.error(f"--variants: unknown {unknown}; known: {list(known)}")
-    result = {**device_info(), "versions": versions(), "env": args.env}
+    from envs.base import MjxEnv
+
+    kept = MjxEnv.matmul_precision
+    MjxEnv.matmul_precision = None if args.physics_precision == "default" else "float32"
+    result = {
+        **device_info(),
+        "versions": versions(),
+        "env": args.env,
+        "physics_precision": args.physics_precision,
+    }
 
     def save(rows):
         result["throughput"] = rows
         write_json(args.out, result)
 
-    run_section(
-        args.env,
-        [int(x) for x in args.num_envs.split(",")],
-        args.steps,
-        names,
-        args.repeats,
-        save,
-        args.compile_workers,
-    )
+    try:
+        run_section(
+            args.env,
+            [int(x) for x in args.num_envs.split(",")],
+            args.steps,
+            names,
+            args.repeats,
+            save,
+            args.compile_workers,
+        )
+    finally:
+        MjxEnv.matmul_precision = kept
 
 
 if __name__ == "__main__":

@@ -48,3 +48,22 @@ def test_the_training_chunk_keeps_the_networks_at_the_default():
     found = _precisions(trainer.chunk, jax.eval_shape(trainer.init_runs))
     assert "DEFAULT" in found  # the networks: no global highest-precision setting
     assert "HIGHEST" in found  # the physics
+
+
+@pytest.mark.parametrize("flag, seen", [("default", None), ("float32", "float32")])
+def test_the_throughput_benchmark_sets_the_physics_precision_and_restores_it(
+    flag, seen, tmp_path, monkeypatch
+):
+    from benchmarks import throughput
+    from envs.base import MjxEnv
+
+    during = []
+    monkeypatch.setattr(
+        throughput, "run_section", lambda *a, **k: during.append(MjxEnv.matmul_precision)
+    )
+    out = tmp_path / "t.json"
+    throughput.main(["--out", str(out), "--physics_precision", flag])
+    assert during == [seen]
+    assert MjxEnv.matmul_precision == "float32"  # the class default again
+    with pytest.raises(SystemExit):
+        throughput.main(["--out", str(out), "--physics_precision", "bf16"])
