@@ -30,6 +30,11 @@ stops each one after ``S`` seconds and leaves its item unfinished (no ``result.j
 report says so), and the same command run again continues the run from its last
 checkpoint in ``--work``, so an item longer than one sitting takes several. A run that
 finished before is not trained again, except by ``--force`` on an item with a result.
+
+``--reuse fig6.2=DIR`` builds that item from a study run before (an ``early_stopping``
+``--out`` folder written with this budget's flags, which ``early_stopping --merge`` checks)
+instead of running it again; the item's result names the folder, and its device is the
+study's.
 """
 
 from __future__ import annotations
@@ -409,15 +414,21 @@ def item_table52(
     }
 
 
-def item_fig62(out: str, budget: dict) -> dict:
+def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:
+    """The study of :mod:`benchmarks.early_stopping`; with ``reuse``, the folder of one run
+    before with this budget's flags (``early_stopping --merge`` checks them), nothing trained."""
     import jax
 
     from benchmarks import early_stopping
 
-    # On an accelerator the settings run side by side, one process each (their programs are
-    # latency-bound and leave most of the device idle); on a CPU they would share its cores.
-    side = ["--side_by_side"] if jax.default_backend() != "cpu" else []
-    if early_stopping.main(["--out", out, *budget["fig6.2"], *side]):
+    if reuse:
+        how = ["--merge", reuse]
+    else:
+        # On an accelerator the settings run side by side, one process each (their programs
+        # are latency-bound and leave most of the device idle); on a CPU they would share its
+        # cores.
+        how = ["--side_by_side"] if jax.default_backend() != "cpu" else []
+    if early_stopping.main(["--out", out, *budget["fig6.2"], *how]):
         raise RuntimeError("the Fig. 6.2 study failed")
     s = json.load(open(os.path.join(out, "early_stopping.json")))
     d = s.get("final_difference_tank_minus_no_tank", {}).get("forward_distance")
@@ -431,13 +442,17 @@ def item_fig62(out: str, budget: dict) -> dict:
         verdict = (
             "reproduced" if d["low"] > 0 else "not reproduced: the interval includes 0 or is below"
         )
-    return {
+    result = {
         "thesis": "with a 20k-transition buffer the tank's early stopping makes DDPG learn "
         "better (Fig. 6.2)",
         "value": value,
         "verdict": verdict,
         "files": ["early_stopping.json", "fig6.2.png"],
     }
+    if reuse:
+        result["reused"] = {"from": reuse, "started": s["started"], "device": s["device"]}
+        result["value"] += f" (the study in {reuse}, started {s['started']})"
+    return result
 
 
 def _above_zero(s: dict) -> bool:
@@ -546,6 +561,12 @@ def main(argv=None) -> int:
         "the same command again continues it (0: no limit)",
     )
     p.add_argument(
+        "--reuse",
+        default="",
+        help="ITEM=DIR,...: build these items from a study run before with the same flags "
+        f"instead of running it ({', '.join(REUSABLE)}: an early_stopping --out folder)",
+    )
+    p.add_argument(
         "--work",
         default=os.path.join("runs", "reproduce"),
         help="where the training runs and their checkpoints go (not in the report folder)",
@@ -554,6 +575,7 @@ def main(argv=None) -> int:
     items = parse_only(p, args.only, ITEMS, "items")
     if not args.max_seconds >= 0:
         p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
+    reuse = _parse_reuse(p, args.reuse)
     budget = BUDGETS[args.budget]
     for flag, folder in (("--out", args.out), ("--work", args.work)):
         if os.path.exists(folder) and not os.path.isdir(folder):
@@ -608,14 +630,14 @@ def main(argv=None) -> int:
             elif item == "table5.2":
                 r = item_table52(out, budget, run_dir, args.max_seconds, fresh)
             else:
-                r = item_fig62(out, budget)
+                r = item_fig62(out, budget, reuse.get(item))
         except Unfinished as e:  # its training, stopped at --max_seconds
             unfinished[item] = str(e)
             report(args.out, results, device, args.budget, unfinished)
             print(f"  {item}: unfinished, {e}; the same command continues it", flush=True)
             continue
         r["seconds"] = time.time() - t0
-        r["device"] = device
+        r["device"] = r["reused"]["device"] if "reused" in r else device
         r["budget"] = args.budget
         write_json(path, r)
         results[item] = r
@@ -623,6 +645,26 @@ def main(argv=None) -> int:
         print(f"  {item}: {r['value']} -> {r['verdict']} ({r['seconds']:.0f} s)", flush=True)
     print(report(args.out, results, device, args.budget, unfinished))
     return 0
+
+
+REUSABLE = {"fig6.2": "early_stopping.json"}  # item -> the file its study folder holds
+
+
+def _parse_reuse(p: argparse.ArgumentParser, text: str) -> dict[str, str]:
+    """``--reuse fig6.2=DIR``: item -> study folder, each checked before anything starts."""
+    out = {}
+    for part in [x for x in text.split(",") if x]:
+        item, sep, folder = part.partition("=")
+        if not sep or not folder:
+            p.error(f"--reuse: {part!r} is not ITEM=DIR")
+        if item not in REUSABLE:
+            p.error(f"--reuse: {item!r} cannot be reused; reusable: {list(REUSABLE)}")
+        if item in out:
+            p.error(f"--reuse: {item} given twice")
+        if not os.path.isfile(os.path.join(folder, REUSABLE[item])):
+            p.error(f"--reuse: {folder} has no {REUSABLE[item]}")
+        out[item] = folder
+    return out
 
 
 def _stopped(run_dir: str) -> bool:

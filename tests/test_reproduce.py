@@ -74,3 +74,41 @@ def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them
 def test_max_seconds_must_not_be_negative(tmp_path):
     with pytest.raises(SystemExit):
         main(["reproduce", "--out", str(tmp_path), "--max_seconds", "-1"])
+
+
+STUDY = "benchmarks/results/halfcheetah-fig6.2-h200"  # a committed full-budget Fig. 6.2 study
+
+
+def test_reuse_builds_fig62_from_a_study_run_before_and_names_it(tmp_path):
+    assert (
+        main(
+            ["reproduce", "--out", str(tmp_path), "--only", "fig6.2", "--reuse"]
+            + [f"fig6.2={STUDY}"]
+        )
+        == 0
+    )
+    result = json.loads((tmp_path / "fig6.2" / "result.json").read_text())
+    study = json.loads(open(f"{STUDY}/early_stopping.json").read())
+    assert result["reused"]["from"] == STUDY
+    assert result["device"] == study["device"]  # the study's device, not this machine's
+    d = study["final_difference_tank_minus_no_tank"]["forward_distance"]
+    assert f"{d['difference']:.2f} m" in result["value"]
+    assert (tmp_path / "fig6.2" / "fig6.2.png").exists()
+    assert f"| {study['device']['device']} |" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "reuse",
+    ["fig6.2", f"table5.2={STUDY}", "fig6.2=/nowhere", f"fig6.2={STUDY},fig6.2={STUDY}"],
+)
+def test_reuse_refuses_what_it_cannot_reuse(tmp_path, reuse):
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--out", str(tmp_path), "--only", "fig6.2", "--reuse", reuse])
+
+
+def test_reuse_refuses_a_study_run_with_other_flags(tmp_path):
+    """The smoke budget's flags are not the study's: the merge's check refuses it."""
+    argv = ["reproduce", "--out", str(tmp_path), "--only", "fig6.2", "--budget", "smoke"]
+    with pytest.raises(SystemExit):
+        main([*argv, "--reuse", f"fig6.2={STUDY}"])
+    assert not (tmp_path / "fig6.2" / "result.json").exists()
