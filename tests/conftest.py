@@ -31,7 +31,7 @@ for _name, _value in _SETTINGS.items():
 # with an empty compilation cache; from CI's slowest-tests list). Default run: reacher about
 # 640, train_e2e about 280, arm1d about 150, lookahead about 150, halfcheetah about 140, hrl
 # 124, every other test under 17 s. The `integration` tier: reproduce 785, bench 360,
-# train_e2e 205, affordance 118. ``scripts/test.sh`` hands
+# train_e2e 205, reproduce_resume 160, affordance 118. ``scripts/test.sh`` hands
 # files to its two workers in this order (``--dist loadfile --no-loadscope-reorder``), so a
 # long file never starts last and runs alone while the other worker idles; xdist's own order
 # (most tests first) would start a one-test file last. Files not listed follow in their order.
@@ -44,6 +44,7 @@ _LONGEST_FIRST = (
     "test_train_e2e.py",
     "test_affordance.py",
     "test_bench.py",
+    "test_reproduce_resume.py",
     "test_halfcheetah.py",
     "test_train.py",
     "test_arm1d.py",

@@ -45,32 +45,6 @@ def test_reproduce_smoke_runs_every_item_writes_the_report_and_resumes(tmp_path,
         main(["reproduce", "--out", str(out), "--only", "fig9.9"])
 
 
-@pytest.mark.integration
-def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them(tmp_path, capsys):
-    out, work = tmp_path / "report", tmp_path / "work"
-    argv = ["reproduce", "--out", str(out), "--work", str(work), "--budget", "smoke"]
-    # One second stops each training after its first logged chunk (compiling takes longer).
-    assert main([*argv, "--only", "fig4.10,table5.2", "--max_seconds", "1"]) == 0
-    report = (out / "report.md").read_text()
-    for item in ("fig4.10", "table5.2"):
-        assert not (out / item / "result.json").exists()
-        assert f"| {item} | | unfinished: training stopped at step 32 of 64 |" in report
-    assert not (out / "table5.2" / "soft_limit.json").exists()
-    first = json.loads((work / "fig4.10" / "reproduce_seconds.json").read_text())["seconds"]
-    capsys.readouterr()
-    assert main([*argv, "--only", "fig4.10"]) == 0
-    assert "nebjax train --resume" in capsys.readouterr().out
-    result = json.loads((out / "fig4.10" / "result.json").read_text())
-    assert result["train_seconds"] > first  # both processes' wall-clock
-    steps = [json.loads(line)["step"] for line in open(work / "fig4.10" / "metrics.jsonl")]
-    assert steps == [32, 64]  # continued, not started again
-    # Not rerun now, still reported as it was left.
-    assert (
-        "| table5.2 | | unfinished: training stopped at step 32 of 64 |"
-        in (out / "report.md").read_text()
-    )
-
-
 def test_max_seconds_must_not_be_negative(tmp_path):
     with pytest.raises(SystemExit):
         main(["reproduce", "--out", str(tmp_path), "--max_seconds", "-1"])
