@@ -52,6 +52,7 @@ import time
 import numpy as np
 
 from benchmarks.common import mean_interval
+from train.result import cut_off, has_checkpoint
 
 # Table 5.2 of the thesis: K -> soft mass limit in kg.
 THESIS_LIMITS = {1.5: 2.5, 2.0: 2.6, 2.5: 3.0}
@@ -247,27 +248,6 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-
-
-def has_checkpoint(run_dir: str) -> bool:
-    """Whether ``run_dir`` holds a complete checkpoint (a step folder; an interrupted write
-    leaves only a temporary one), found without starting JAX: this process must not take
-    the accelerator's memory before the training process does."""
-    folder = os.path.join(run_dir, "checkpoints")
-    return os.path.isdir(folder) and any(name.isdigit() for name in os.listdir(folder))
-
-
-def cut_off(run_dir: str) -> int | None:
-    """The last logged step of a training run stopped before its total steps (by
-    ``--max_seconds`` or cut off) and not because it had solved the task; None for a
-    finished run or where nothing was logged."""
-    from train.result import read_config, read_rows
-
-    rows = read_rows(run_dir)
-    if not rows or rows[-1].get("stopped_by") == "solved":
-        return None
-    total = read_config(run_dir)["train"]["total_steps"]
-    return rows[-1]["step"] if rows[-1]["step"] < total else None
 
 
 def load(run_dir: str, episode_length: int | None = None):

@@ -50,7 +50,7 @@ import time
 import numpy as np
 
 from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
-from train.result import reaches, read_config, read_rows
+from train.result import cut_off, has_checkpoint, reaches, read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -124,13 +124,11 @@ def train(run_dir: str, flags: list[str], max_seconds: float = 0.0, fresh: bool 
     stopped before its total steps and not trained again where it finished, unless
     ``fresh``; ``max_seconds`` stops the training there and raises :class:`Unfinished` if
     it has not finished."""
-    from benchmarks.affordance import cut_off, has_checkpoint
-
     limit = ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
     if fresh or not has_checkpoint(run_dir):
         _reset_train_seconds(run_dir)
         cmd = ["train", *flags, "--out", run_dir, "--overwrite", *limit]
-    elif cut_off(run_dir) is None:
+    elif _finished(run_dir):
         print(f"  {run_dir}: trained before", flush=True)
         return _train_seconds(run_dir)
     else:
@@ -141,8 +139,7 @@ def train(run_dir: str, flags: list[str], max_seconds: float = 0.0, fresh: bool 
     seconds = _add_train_seconds(run_dir, time.time() - t0)
     if code:
         raise RuntimeError(f"training failed: nebjax {' '.join(cmd)}")
-    step = cut_off(run_dir)
-    if step is not None:
+    if _stopped(run_dir):
         raise Unfinished(_progress(run_dir))
     return seconds
 
@@ -669,21 +666,15 @@ def _parse_reuse(p: argparse.ArgumentParser, text: str) -> dict[str, str]:
 
 def _stopped(run_dir: str) -> bool:
     """Whether ``run_dir`` holds a checkpoint of a training stopped before its end."""
-    from benchmarks.affordance import cut_off, has_checkpoint
-
     return has_checkpoint(run_dir) and cut_off(run_dir) is not None
 
 
 def _progress(run_dir: str) -> str:
-    from benchmarks.affordance import cut_off
-
     return f"training stopped at step {cut_off(run_dir)} of {_total_steps(run_dir)}"
 
 
 def _finished(run_dir: str) -> bool:
     """Whether ``run_dir`` holds a checkpoint of a training that reached its end."""
-    from benchmarks.affordance import cut_off, has_checkpoint
-
     return has_checkpoint(run_dir) and cut_off(run_dir) is None
 
 

@@ -78,6 +78,25 @@ def read_config(run_dir: str) -> dict:
         return json.load(f)
 
 
+def has_checkpoint(run_dir: str) -> bool:
+    """Whether ``run_dir`` holds a complete checkpoint (a step folder; an interrupted write
+    leaves only a temporary one), found without starting JAX: this process must not take
+    the accelerator's memory before the training process does."""
+    folder = os.path.join(run_dir, "checkpoints")
+    return os.path.isdir(folder) and any(name.isdigit() for name in os.listdir(folder))
+
+
+def cut_off(run_dir: str) -> int | None:
+    """The last logged step of a training run stopped before its total steps (by
+    ``--max_seconds`` or cut off) and not because it had solved the task; None for a
+    finished run or where nothing was logged."""
+    rows = read_rows(run_dir)
+    if not rows or rows[-1].get("stopped_by") == "solved":
+        return None
+    total = read_config(run_dir)["train"]["total_steps"]
+    return rows[-1]["step"] if rows[-1]["step"] < total else None
+
+
 def read_outcome(run_dir: str) -> str | None:
     """What ended the run (one of :data:`STOP_REASONS`), or None if it did not finish."""
     for r in reversed(read_rows(run_dir)):
