@@ -31,6 +31,11 @@ report says so), and the same command run again continues the run from its last
 checkpoint in ``--work``, so an item longer than one sitting takes several. A run that
 finished before is not trained again, except by ``--force`` on an item with a result.
 
+``fig4.8`` saves the first seed's actor parameters (``fig4.8/policy.msgpack``) beside its
+video; where MuJoCo cannot render or write MP4s the item says so, and ``--render_video``,
+run later where it can (a CPU machine with the lock file's packages), renders the video from
+that file and the training's ``config.json`` in the report alone, training nothing.
+
 ``--reuse fig6.2=DIR`` builds that item from a study run before (an ``early_stopping``
 ``--out`` folder written with this budget's flags, which ``early_stopping --merge`` checks)
 instead of running it again; the item's result names the folder, and its device is the
@@ -227,27 +232,83 @@ def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
         "depleted_rate": ev["eval/depleted_rate"].tolist(),
         "files": [],
     }
-    reason = video.check_rendering()
-    if reason:
-        result["video"] = f"not rendered: {reason}"
-        return result
     import jax
+    from flax import serialization
 
     first = jax.tree.map(lambda x: x[0], actor) if trainer.config.runs > 1 else actor
+    _write_bytes(os.path.join(out, POLICY), serialization.msgpack_serialize(jax.device_get(first)))
+    result["files"].append(POLICY)
+    reason = video.check_rendering()
+    if reason:
+        result["video"] = (
+            f"not rendered: {reason}; `nebjax reproduce --out DIR --render_video` renders "
+            f"it from {POLICY} where MuJoCo can"
+        )
+        return result
+    result["video"] = _tracking_video(out, budget, trainer, first)
+    result["files"].append("tracking.mp4")
+    return result
+
+
+POLICY = "policy.msgpack"  # fig4.8's first seed's actor parameters, the video's policy
+
+
+def _write_bytes(path: str, data: bytes) -> None:
+    with open(path + ".tmp", "wb") as f:
+        f.write(data)
+    os.replace(path + ".tmp", path)
+
+
+def _tracking_video(out: str, budget: dict, trainer, actor) -> dict:
+    """Fig. 4.8's video, ``out/tracking.mp4``: one inference episode of ``actor`` (the
+    first seed's, with the first sweep value)."""
+    from train import video
+
     value = trainer.run_sweep_values()
     w, h = budget["video"]
-    path = os.path.join(out, "tracking.mp4")
-    result["video"] = video.rollout_video(
+    summary = video.rollout_video(
         trainer,
-        first,
-        path,
+        actor,
+        os.path.join(out, "tracking.mp4"),
         seed=7,
         sweep=None if value is None else float(value[0]),
         width=w,
         height=h,
     )
-    result["video"]["path"] = "tracking.mp4"
-    result["files"].append("tracking.mp4")
+    summary["path"] = "tracking.mp4"
+    return summary
+
+
+def render_video(report_dir: str) -> dict:
+    """Render the fig4.8 item's video from its saved policy and the training's saved
+    config (``fig4.6-4.7/config.json``), for a report written where MuJoCo could not render
+    or write MP4s; trains and evaluates nothing. Returns the item's updated result."""
+    import jax
+    from flax import serialization
+
+    from train import video
+    from train.loop import Trainer
+
+    out = os.path.join(report_dir, "fig4.8")
+    result = json.load(open(os.path.join(out, "result.json")))
+    reason = video.check_rendering()
+    if reason:
+        raise RuntimeError(f"cannot render fig4.8's video here: {reason}")
+    trainer = Trainer.from_run(os.path.join(report_dir, "fig4.6-4.7"), eval_envs=1)
+    like = trainer.params_like()["actor"]
+    if trainer.config.runs > 1:
+        like = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), like)
+    with open(os.path.join(out, POLICY), "rb") as f:
+        actor = serialization.msgpack_restore(f.read())
+    want = jax.tree.map(lambda x: tuple(x.shape), like)
+    got = jax.tree.map(lambda x: tuple(x.shape), actor)
+    if want != got:
+        raise ValueError(f"{out}/{POLICY} does not fit fig4.6-4.7's config: {got} != {want}")
+    budget = BUDGETS[result.get("budget", "full")]
+    result["video"] = _tracking_video(out, budget, trainer, actor)
+    result["video"]["rendered_on"] = device_info()["device"]
+    result["files"] = [f for f in result["files"] if f != "tracking.mp4"] + ["tracking.mp4"]
+    write_json(os.path.join(out, "result.json"), result)
     return result
 
 
@@ -537,6 +598,8 @@ def report(
                 lines.append(f"- [{name}]({item}/{name})")
         if isinstance(r.get("video"), str):
             lines.append(f"Video: {r['video']}")
+        elif isinstance(r.get("video"), dict) and "rendered_on" in r["video"]:
+            lines.append(f"Video rendered on {r['video']['rendered_on']} from {POLICY}.")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(out, "report.md.tmp"), "w") as f:
         f.write(text)
@@ -568,7 +631,15 @@ def main(argv=None) -> int:
         default=os.path.join("runs", "reproduce"),
         help="where the training runs and their checkpoints go (not in the report folder)",
     )
+    p.add_argument(
+        "--render_video",
+        action="store_true",
+        help=f"only render fig4.8's video in --out from its saved {POLICY} (for a report "
+        "written where MuJoCo could not render); trains nothing",
+    )
     args = p.parse_args(argv)
+    if args.render_video:
+        return _main_render(p, args)
     items = parse_only(p, args.only, ITEMS, "items")
     if not args.max_seconds >= 0:
         p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
@@ -578,17 +649,8 @@ def main(argv=None) -> int:
         if os.path.exists(folder) and not os.path.isdir(folder):
             p.error(f"{flag} {folder} is a file, not a folder")
     os.makedirs(args.out, exist_ok=True)
-    results = {}
-    for item in ITEMS:  # earlier results stay in the report
-        path = os.path.join(args.out, item, "result.json")
-        if os.path.exists(path):
-            results[item] = json.load(open(path))
+    results, unfinished = _earlier(args.out, args.work)
     training = os.path.join(args.work, "fig4.6-4.7")
-    unfinished = {  # trainings an earlier command left unfinished, also where not rerun now
-        item: _progress(os.path.join(args.work, item))
-        for item in ("fig4.6-4.7", "fig4.10", "table5.2")
-        if item not in results and _stopped(os.path.join(args.work, item))
-    }
     for item in ("fig4.8", "fig4.9"):
         done = os.path.exists(os.path.join(args.out, item, "result.json")) and not args.force
         if item in items and not done and "fig4.6-4.7" not in items and not _finished(training):
@@ -641,6 +703,36 @@ def main(argv=None) -> int:
         report(args.out, results, device, args.budget, unfinished)
         print(f"  {item}: {r['value']} -> {r['verdict']} ({r['seconds']:.0f} s)", flush=True)
     print(report(args.out, results, device, args.budget, unfinished))
+    return 0
+
+
+def _earlier(out: str, work: str) -> tuple[dict, dict]:
+    """The report's earlier results (they stay in it), and the trainings an earlier command
+    left unfinished in ``work``, also where not rerun now."""
+    results = {}
+    for item in ITEMS:
+        path = os.path.join(out, item, "result.json")
+        if os.path.exists(path):
+            results[item] = json.load(open(path))
+    unfinished = {
+        item: _progress(os.path.join(work, item))
+        for item in ("fig4.6-4.7", "fig4.10", "table5.2")
+        if item not in results and _stopped(os.path.join(work, item))
+    }
+    return results, unfinished
+
+
+def _main_render(p: argparse.ArgumentParser, args) -> int:
+    for name in ("fig4.8/result.json", f"fig4.8/{POLICY}", "fig4.6-4.7/config.json"):
+        if not os.path.exists(os.path.join(args.out, name)):
+            p.error(f"--render_video: {args.out}/{name} is missing (run fig4.6-4.7 and fig4.8)")
+    for flag in ("only", "force", "max_seconds", "reuse"):
+        if getattr(args, flag):
+            p.error(f"--render_video renders fig4.8's video only; drop --{flag}")
+    r = render_video(args.out)
+    results, unfinished = _earlier(args.out, args.work)
+    report(args.out, results, device_info(), r.get("budget", args.budget), unfinished)
+    print(f"fig4.8: {r['video']['frames']} frames -> {args.out}/fig4.8/tracking.mp4", flush=True)
     return 0
 
 

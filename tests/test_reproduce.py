@@ -24,6 +24,18 @@ def test_reproduce_smoke_runs_every_item_writes_the_report_and_resumes(tmp_path,
             assert (out / item / name).exists(), (item, name)
     assert json.loads((out / "fig4.6-4.7" / "result.json").read_text())["highest_level"] <= 10.0
     assert not list(out.rglob("checkpoints"))  # checkpoints stay in --work
+    from train import video
+
+    if video.check_rendering() is None:
+        # The video again from the saved policy alone, as for a report written without GL:
+        # the same episode, so the same summary.
+        first = json.loads((out / "fig4.8" / "result.json").read_text())["video"]
+        (out / "fig4.8" / "tracking.mp4").unlink()
+        assert main(["reproduce", "--out", str(out), "--render_video"]) == 0
+        again = json.loads((out / "fig4.8" / "result.json").read_text())["video"]
+        assert (out / "fig4.8" / "tracking.mp4").stat().st_size > 0
+        assert again.pop("rendered_on") and again == first
+        assert "Video rendered on" in (out / "report.md").read_text()
     capsys.readouterr()
     # A rerun skips what is done; an evaluation item without its training run is refused.
     assert main([*argv, "--only", "fig4.8,table5.2"]) == 0
@@ -43,6 +55,16 @@ def test_reproduce_smoke_runs_every_item_writes_the_report_and_resumes(tmp_path,
         )
     with pytest.raises(SystemExit):
         main(["reproduce", "--out", str(out), "--only", "fig9.9"])
+
+
+def test_render_video_refuses_a_report_without_fig48_or_other_flags(tmp_path):
+    with pytest.raises(SystemExit, match="2"):
+        main(["reproduce", "--out", str(tmp_path), "--render_video"])
+    for name in ("fig4.8/result.json", "fig4.8/policy.msgpack", "fig4.6-4.7/config.json"):
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        (tmp_path / name).write_text("{}")
+    with pytest.raises(SystemExit, match="2"):
+        main(["reproduce", "--out", str(tmp_path), "--render_video", "--only", "fig4.8"])
 
 
 def test_max_seconds_must_not_be_negative(tmp_path):
