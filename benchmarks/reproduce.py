@@ -729,6 +729,11 @@ def _main_render(p: argparse.ArgumentParser, args) -> int:
     for flag in ("only", "force", "max_seconds", "reuse"):
         if getattr(args, flag):
             p.error(f"--render_video renders fig4.8's video only; drop --{flag}")
+    from train import video
+
+    reason = video.check_rendering()
+    if reason:
+        p.error(f"--render_video: cannot render here: {reason}")
     r = render_video(args.out)
     results, unfinished = _earlier(args.out, args.work)
     report(args.out, results, device_info(), r.get("budget", args.budget), unfinished)
