@@ -286,14 +286,10 @@ def render_video(report_dir: str) -> dict:
     import jax
     from flax import serialization
 
-    from train import video
     from train.loop import Trainer
 
     out = os.path.join(report_dir, "fig4.8")
     result = json.load(open(os.path.join(out, "result.json")))
-    reason = video.check_rendering()
-    if reason:
-        raise RuntimeError(f"cannot render fig4.8's video here: {reason}")
     trainer = Trainer.from_run(os.path.join(report_dir, "fig4.6-4.7"), eval_envs=1)
     like = trainer.params_like()["actor"]
     if trainer.config.runs > 1:
