@@ -232,6 +232,10 @@ def test_cli_stops_once_solved_seeds_have_solved(tmp_path, monkeypatch):
     assert main([*base, "--max_seconds", "1e-9"]) == 0  # out of time after the first chunk
     assert json.loads(open(out / "metrics.jsonl").readlines()[-1])["step"] == 8
     assert read_outcome(str(out)) == "max_seconds"
+    shutil.rmtree(out)
+    one_chunk = [*base, "--total_steps", "8", "--eval_every", "8", "--max_seconds", "1e-9"]
+    assert main(one_chunk) == 0  # out of time in the last chunk: finished, not cut off
+    assert read_outcome(str(out)) == "total_steps"
     with pytest.raises(SystemExit, match="solved_seeds"):
         main([*base, "--solved_seeds", "3"])
 

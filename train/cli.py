@@ -652,10 +652,12 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
                 row["solved_wall_time"] = tracker.times()
         out_of_time = bool(tc.max_seconds) and time.time() - t_start > tc.max_seconds
         solved = tc.stop_when_solved and tracker.done
-        last = i == tc.num_chunks - 1 or out_of_time or solved
+        finished = i == tc.num_chunks - 1  # --max_seconds passed in the last chunk stops nothing
+        out_of_time = out_of_time and not finished
+        last = finished or out_of_time or solved
         if last:
             row["stopped_by"] = (
-                "solved" if solved else "max_seconds" if out_of_time else ("total_steps")
+                "solved" if solved else "max_seconds" if out_of_time else "total_steps"
             )
         _write_metrics(run_dir, [row])
         tb.write(row)
