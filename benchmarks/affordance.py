@@ -6,9 +6,9 @@ the task's recipe) and then measures every run's *soft mass limit*::
     python -m benchmarks.affordance --out benchmarks/results/arm1d-table5.2-h100
 
 ``--run RUN_DIR`` skips the training and measures a finished run instead. ``--resume``
-continues ``--run_dir``'s training from its last checkpoint (where it has one) and measures
-only once the training is finished, so a study longer than one sitting is the same command
-run again, each time with ``--max_seconds``::
+continues ``--run_dir``'s training from its last checkpoint (where it has one; a finished
+one is not started again) and measures only once the training is finished, so a study
+longer than one sitting is the same command run again, each time with ``--max_seconds``::
 
     python -m benchmarks.affordance --out OUT --run_dir runs/table5.2 --resume --max_seconds 480
 
@@ -37,7 +37,9 @@ Writes ``soft_limit.json`` (per-run limits and push/round/fail shares per mass, 
 and 95% t-interval over runs with a limit, the thesis's values, the device, wall-clock
 times) and ``push_share.png`` under ``--out``; with training, also the run's
 ``config.json``, ``metrics.jsonl`` and training plots (not its checkpoints, which stay in
-``--run_dir``).
+``--run_dir``). Before measuring it writes every run's actor to ``--out``'s
+``policies.msgpack`` (8 MB for the 12 runs), so that ``--run OUT`` measures them later, on
+any machine, where the checkpoint (with its replay buffers) is gone.
 """
 
 from __future__ import annotations
@@ -58,6 +60,18 @@ from train.result import cut_off, has_checkpoint
 THESIS_LIMITS = {1.5: 2.5, 2.0: 2.6, 2.5: 3.0}
 LIGHT = 0.2
 GRID = tuple(round(0.2 + 0.1 * i, 1) for i in range(39))  # 0.2 ... 4.0 kg
+
+
+def _only_time_limit(extra: list[str]) -> bool:
+    """Whether the training flags ask for nothing but ``--max_seconds`` (which changes nothing
+    in a finished training, so ``--resume`` need not start it again)."""
+    rest = list(extra)
+    for i, flag in enumerate(extra):
+        if flag == "--max_seconds" and i + 1 < len(extra):
+            rest[i : i + 2] = [None, None]
+        elif flag.startswith("--max_seconds="):
+            rest[i] = None
+    return all(x is None for x in rest)
 
 
 def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str]:
@@ -250,8 +264,13 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
     plt.close(fig)
 
 
+POLICIES = "policies.msgpack"  # every run's actor, stacked, and the step: all a measurement needs
+
+
 def load(run_dir: str, episode_length: int | None = None):
-    """``(trainer, actors, sweep, step)`` of a finished run (every vmapped run's actor)."""
+    """``(trainer, actors, sweep, step)`` of a finished run (every vmapped run's actor): from
+    its checkpoint, or where it has none from its :data:`POLICIES` file (a study's ``--out``
+    folder, which also holds the run's ``config.json``)."""
     from train import checkpoint
     from train.loop import Trainer
 
@@ -261,8 +280,41 @@ def load(run_dir: str, episode_length: int | None = None):
     tc = trainer.config
     if tc.runs < 2:
         raise SystemExit(f"{run_dir}: the study needs a run with several runs (--seeds/--sweep)")
-    step, params = checkpoint.restore_params(run_dir, trainer.params_like())
-    return trainer, params["actor"], trainer.run_sweep_values(), step
+    like = trainer.params_like()["actor"]
+    if has_checkpoint(run_dir):
+        step, params = checkpoint.restore_params(run_dir, trainer.params_like())
+        return trainer, params["actor"], trainer.run_sweep_values(), step
+    path = os.path.join(run_dir, POLICIES)
+    if not os.path.exists(path):
+        raise SystemExit(f"{run_dir}: neither a checkpoint nor {POLICIES} to measure")
+    from flax import serialization
+
+    with open(path, "rb") as f:
+        saved = serialization.msgpack_restore(f.read())
+    got, want = _shapes(saved["actor"]), _shapes(like)
+    if got != want:
+        raise SystemExit(f"{path} does not fit {run_dir}/config.json: {got} != {want}")
+    return trainer, saved["actor"], trainer.run_sweep_values(), int(saved["step"])
+
+
+def _shapes(tree):
+    import jax
+
+    return jax.tree.map(lambda x: tuple(x.shape), tree)
+
+
+def save_policies(out: str, actors, step: int) -> None:
+    """Write every run's actor and the training's step to ``out/`` :data:`POLICIES`
+    (atomically): the measurement can then run later from ``out`` alone (``--run OUT``), on
+    any machine, where the training's checkpoint (with its replay buffers) is not."""
+    import jax
+    from flax import serialization
+
+    data = serialization.msgpack_serialize({"step": step, "actor": jax.device_get(actors)})
+    path = os.path.join(out, POLICIES)
+    with open(path + ".tmp", "wb") as f:
+        f.write(data)
+    os.replace(path + ".tmp", path)
 
 
 def main(argv=None) -> int:
@@ -302,11 +354,14 @@ def main(argv=None) -> int:
     if run_dir is None:
         run_dir = args.run_dir
         resume = args.resume and has_checkpoint(run_dir)
-        cmd = train_args(run_dir, extra, resume)
-        print("nebjax " + " ".join(cmd), flush=True)
-        # Its own process, as a user runs it (and the command line stays above benchmarks).
-        if subprocess.run([sys.executable, "-m", "train.cli", *cmd]).returncode:
-            return 1
+        if resume and cut_off(run_dir) is None and _only_time_limit(extra):
+            print(f"{run_dir}: its training has finished; measuring it", flush=True)
+        else:
+            cmd = train_args(run_dir, extra, resume)
+            print("nebjax " + " ".join(cmd), flush=True)
+            # Its own process, as a user runs it (and the command line stays above benchmarks).
+            if subprocess.run([sys.executable, "-m", "train.cli", *cmd]).returncode:
+                return 1
         train_seconds = time.time() - t_start
         for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
             if os.path.exists(os.path.join(run_dir, name)):
@@ -324,6 +379,7 @@ def main(argv=None) -> int:
     from benchmarks.common import device_info, write_json
 
     trainer, actors, sweep, step = load(run_dir)
+    save_policies(args.out, actors, step)  # before measuring: a cut-off measurement loses none
     t0 = time.time()
     result = measure(
         trainer, actors, sweep, jax.random.PRNGKey(args.seed), args.episodes, args.noise, grid

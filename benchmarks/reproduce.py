@@ -30,6 +30,9 @@ stops each one after ``S`` seconds and leaves its item unfinished (no ``result.j
 report says so), and the same command run again continues the run from its last
 checkpoint in ``--work``, so an item longer than one sitting takes several. A run that
 finished before is not trained again, except by ``--force`` on an item with a result.
+``table5.2`` keeps every run's actor in its report folder once its training has finished
+(``table5.2/policies.msgpack``), so where the machine with the checkpoint is gone before
+the soft limits were measured, the same command on another machine measures those actors.
 
 ``fig4.8`` saves the first seed's actor parameters (``fig4.8/policy.msgpack``) beside its
 video; where MuJoCo cannot render or write MP4s the item says so, and ``--render_video``,
@@ -70,6 +73,7 @@ BUDGETS = {
         "eval_episodes": 1000,
         "video": (480, 360),
         "table5.2": [],
+        "table5.2_measure": [],
         "fig6.2": [],
     },
     "smoke": {
@@ -79,19 +83,9 @@ BUDGETS = {
         + ["--eval_every", "0", *_TINY],
         "eval_episodes": 4,
         "video": (96, 72),
-        "table5.2": [
-            "--seeds",
-            "1",
-            "--episodes",
-            "2",
-            "--grid_step",
-            "1.9",
-            "--num_envs",
-            "8",
-            "--total_steps",
-            "64",
-        ]
-        + ["--log_every", "32", "--eval_every", "0", "--eval_envs", "4", *_TINY],
+        "table5.2": ["--seeds", "1", "--num_envs", "8", "--total_steps", "64", "--log_every"]
+        + ["32", "--eval_every", "0", "--eval_envs", "4", *_TINY],
+        "table5.2_measure": ["--episodes", "2", "--grid_step", "1.9"],
         "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "40", "--buffer"]
         + ["40", "--seeds", "2", "--episode_length", "10", "--eval_episodes", "1", "--tiny"]
         + ["--only", "tank"],
@@ -431,25 +425,36 @@ def item_table52(
     out: str, budget: dict, run_dir: str, max_seconds: float = 0.0, fresh: bool = False
 ) -> dict:
     """The study of :mod:`benchmarks.affordance`, its training continued (``--resume``) from
-    ``run_dir``'s checkpoint unless ``fresh``."""
+    ``run_dir``'s checkpoint unless ``fresh``. A training that finished where its checkpoint
+    is gone now (another machine) left its actors in ``out`` (``affordance.POLICIES``): they
+    are measured without it. The training's seconds are kept in ``out`` for the same reason."""
     from benchmarks import affordance
 
     limit = ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
     stale = os.path.join(out, "soft_limit.json")
     if os.path.exists(stale):  # a --force rerun: the measurement below writes it again
         os.remove(stale)
+    policies = os.path.join(out, affordance.POLICIES)
     if fresh:
-        _reset_train_seconds(run_dir)
-    resume = [] if fresh else ["--resume"]
-    argv = ["--out", out, "--run_dir", run_dir, *resume, *budget["table5.2"], *limit]
+        _reset_train_seconds(out)
+        if os.path.exists(policies):
+            os.remove(policies)
+    measure = budget["table5.2_measure"]
+    if not fresh and not has_checkpoint(run_dir) and os.path.exists(policies):
+        print(f"  measuring the actors in {policies} (the training's checkpoint is not here)")
+        argv = ["--out", out, "--run", out, *measure]
+    else:
+        resume = [] if fresh else ["--resume"]
+        argv = ["--out", out, "--run_dir", run_dir, *resume, *budget["table5.2"], *measure]
+        argv += limit
     t0 = time.time()
     if affordance.main(argv):
         raise RuntimeError("the Table 5.2 study failed")
     if not os.path.exists(stale):
-        _add_train_seconds(run_dir, time.time() - t0)
+        _add_train_seconds(out, time.time() - t0)
         raise Unfinished(_progress(run_dir))
     s = json.load(open(stale))
-    train_seconds = _add_train_seconds(run_dir, s["train_seconds"] or 0.0)
+    train_seconds = _add_train_seconds(out, s["train_seconds"] or 0.0)
     parts, close = [], []
     for k, v in s["per_k"].items():
         parts.append(f"K={k}: {_ci(v)} kg (thesis {v['thesis']})")
@@ -464,7 +469,7 @@ def item_table52(
         "verdict": "reproduced" if rising and all(close) else "differs (see soft_limit.json)",
         "train_seconds": train_seconds,
         "measure_seconds": s["measure_seconds"],
-        "files": ["soft_limit.json", "push_share.png"],
+        "files": ["soft_limit.json", "push_share.png", affordance.POLICIES],
     }
 
 
@@ -715,6 +720,11 @@ def _earlier(out: str, work: str) -> tuple[dict, dict]:
         for item in ("fig4.6-4.7", "fig4.10", "table5.2")
         if item not in results and _stopped(os.path.join(work, item))
     }
+    from benchmarks.affordance import POLICIES
+
+    trained = os.path.exists(os.path.join(out, "table5.2", POLICIES))
+    if trained and "table5.2" not in results and "table5.2" not in unfinished:
+        unfinished["table5.2"] = f"trained, not measured yet (table5.2/{POLICIES})"
     return results, unfinished
 
 

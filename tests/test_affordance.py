@@ -150,3 +150,63 @@ def test_checkpoint_and_cut_off_are_read_from_the_run_folder(tmp_path):
         last = {"step": step} if stopped_by is None else {"step": step, "stopped_by": stopped_by}
         (run / "metrics.jsonl").write_text('{"step": 256}\n' + json.dumps(last) + "\n")
         assert affordance.cut_off(str(run)) == expected
+
+
+def test_resume_of_a_finished_training_measures_it_without_starting_the_training(
+    tmp_path, monkeypatch
+):
+    """``--resume`` on a run that has reached its total steps goes straight to the measurement
+    (``--max_seconds`` changes nothing there); any other training flag starts the training."""
+    import json
+    import subprocess
+
+    run_dir, out = tmp_path / "run", str(tmp_path / "out")
+    (run_dir / "checkpoints" / "1024").mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps({"train": {"total_steps": 1024}}))
+    (run_dir / "metrics.jsonl").write_text(json.dumps({"step": 1024, "stopped_by": "total_steps"}))
+    calls = []
+    monkeypatch.setattr(
+        affordance.subprocess,
+        "run",
+        lambda cmd, *a, **k: calls.append(cmd[3:]) or subprocess.CompletedProcess(cmd, 0),
+    )
+
+    def load(path):
+        raise RuntimeError(f"measuring {path}")
+
+    monkeypatch.setattr(affordance, "load", load)
+    argv = ["--out", out, "--run_dir", str(run_dir), "--resume"]
+    for extra in ([], ["--max_seconds", "5"], ["--max_seconds=5"]):
+        with pytest.raises(RuntimeError, match="measuring"):
+            affordance.main([*argv, *extra])
+    assert calls == [] and (tmp_path / "out" / "config.json").exists()
+    with pytest.raises(RuntimeError, match="measuring"):
+        affordance.main([*argv, "--max_seconds", "5", "--total_steps", "2048"])
+    assert calls == [
+        ["train", "--resume", str(run_dir), "--max_seconds", "5", "--total_steps", "2048"]
+    ]
+
+
+STUDY_CONFIG = "benchmarks/results/reproduce-h200/table5.2-training/config.json"  # 12 runs
+
+
+def test_the_policies_file_lets_a_run_be_measured_without_its_checkpoint(tmp_path):
+    """``save_policies`` writes every run's actor beside the study's ``config.json``; ``load``
+    of that folder (``--run OUT``) returns them, and refuses a file of other shapes."""
+    import shutil
+
+    shutil.copy(STUDY_CONFIG, tmp_path / "config.json")
+    like = Trainer.from_run(str(tmp_path)).params_like()["actor"]
+    rng = np.random.default_rng(0)
+    actors = jax.tree.map(lambda x: rng.normal(size=x.shape).astype(x.dtype), like)
+    with pytest.raises(SystemExit, match="neither a checkpoint nor policies.msgpack"):
+        affordance.load(str(tmp_path))
+    affordance.save_policies(str(tmp_path), actors, 4096000)
+    _, got, sweep, step = affordance.load(str(tmp_path))
+    assert step == 4096000 and list(sweep) == [1.5] * 4 + [2.0] * 4 + [2.5] * 4
+    same = jax.tree.map(lambda a, b: bool(np.array_equal(a, b)), got, actors)
+    assert jax.tree.all(same)
+    first = jax.tree.map(lambda x: x[:1], actors)  # one run's actor, not twelve
+    affordance.save_policies(str(tmp_path), first, 4096000)
+    with pytest.raises(SystemExit, match="does not fit"):
+        affordance.load(str(tmp_path))

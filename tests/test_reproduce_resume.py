@@ -33,3 +33,23 @@ def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them
         "| table5.2 | | unfinished: training stopped at step 32 of 64 |"
         in (out / "report.md").read_text()
     )
+    # Finished now; its actors stay in the report, so where the training's checkpoint is gone
+    # (another machine) the same command measures them without training.
+    assert main([*argv, "--only", "table5.2"]) == 0
+    first = json.loads((out / "table5.2" / "result.json").read_text())
+    assert (out / "table5.2" / "policies.msgpack").exists()
+    for path in (out / "table5.2" / "result.json", out / "table5.2" / "soft_limit.json"):
+        path.unlink()
+    import shutil
+
+    shutil.rmtree(work / "table5.2")
+    assert main([*argv, "--only", "fig4.10"]) == 0  # done before: only the report is rewritten
+    assert "| table5.2 | | unfinished: trained, not measured yet" in (out / "report.md").read_text()
+    capsys.readouterr()
+    assert main([*argv, "--only", "table5.2"]) == 0
+    printed = capsys.readouterr().out
+    assert "measuring the actors in" in printed and "nebjax train" not in printed
+    again = json.loads((out / "table5.2" / "result.json").read_text())
+    assert again["train_seconds"] == first["train_seconds"]  # kept in the report's folder
+    soft = json.loads((out / "table5.2" / "soft_limit.json").read_text())
+    assert soft["checkpoint_step"] == 64
