@@ -280,7 +280,6 @@ def load(run_dir: str, episode_length: int | None = None):
     tc = trainer.config
     if tc.runs < 2:
         raise SystemExit(f"{run_dir}: the study needs a run with several runs (--seeds/--sweep)")
-    like = trainer.params_like()["actor"]
     if has_checkpoint(run_dir):
         step, params = checkpoint.restore_params(run_dir, trainer.params_like())
         return trainer, params["actor"], trainer.run_sweep_values(), step
@@ -291,7 +290,7 @@ def load(run_dir: str, episode_length: int | None = None):
 
     with open(path, "rb") as f:
         saved = serialization.msgpack_restore(f.read())
-    got, want = _shapes(saved["actor"]), _shapes(like)
+    got, want = _shapes(saved["actor"]), _shapes(trainer.params_like()["actor"])
     if got != want:
         raise SystemExit(f"{path} does not fit {run_dir}/config.json: {got} != {want}")
     return trainer, saved["actor"], trainer.run_sweep_values(), int(saved["step"])
