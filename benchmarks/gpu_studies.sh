@@ -32,6 +32,11 @@ set -euo pipefail
 out=${1:?usage: bash benchmarks/gpu_studies.sh OUT STUDY...}
 shift
 cd "$(dirname "$0")/.."
+# JAX's compilation cache beside the runs, which the machine keeps between calls (its home
+# folder may not be): a training resumed in a later call loads its programs, not compiles them.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax-cache}
+mkdir -p "$JAX_COMPILATION_CACHE_DIR"
+echo "compilation cache: $JAX_COMPILATION_CACHE_DIR ($(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries)"
 for study in "$@"; do
   echo "== $study ($(date -u +%T))"
   case "$study" in
