@@ -571,8 +571,9 @@ def report(
     lines = [
         "# nebjax reproduce",
         "",
-        f"Written on {device['device']}; budget `{budget}`; "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
+        f"This page last written on {device['device']}, "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; budget `{budget}`. "
+        "Each item's device is in its row.",
         "Values: mean with a 95% Student-t interval over seeds in brackets.",
         "",
         "| item | thesis | nebjax | verdict | device |",
