@@ -53,7 +53,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import mean_interval
+from benchmarks.common import mean_interval, read_params, shapes, write_params
 from train.result import cut_off, has_checkpoint
 
 # Table 5.2 of the thesis: K -> soft mass limit in kg.
@@ -286,34 +286,18 @@ def load(run_dir: str, episode_length: int | None = None):
     path = os.path.join(run_dir, POLICIES)
     if not os.path.exists(path):
         raise SystemExit(f"{run_dir}: neither a checkpoint nor {POLICIES} to measure")
-    from flax import serialization
-
-    with open(path, "rb") as f:
-        saved = serialization.msgpack_restore(f.read())
-    got, want = _shapes(saved["actor"]), _shapes(trainer.params_like()["actor"])
+    saved = read_params(path)
+    got, want = shapes(saved["actor"]), shapes(trainer.params_like()["actor"])
     if got != want:
         raise SystemExit(f"{path} does not fit {run_dir}/config.json: {got} != {want}")
     return trainer, saved["actor"], trainer.run_sweep_values(), int(saved["step"])
-
-
-def _shapes(tree):
-    import jax
-
-    return jax.tree.map(lambda x: tuple(x.shape), tree)
 
 
 def save_policies(out: str, actors, step: int) -> None:
     """Write every run's actor and the training's step to ``out/`` :data:`POLICIES`
     (atomically): the measurement can then run later from ``out`` alone (``--run OUT``), on
     any machine, where the training's checkpoint (with its replay buffers) is not."""
-    import jax
-    from flax import serialization
-
-    data = serialization.msgpack_serialize({"step": step, "actor": jax.device_get(actors)})
-    path = os.path.join(out, POLICIES)
-    with open(path + ".tmp", "wb") as f:
-        f.write(data)
-    os.replace(path + ".tmp", path)
+    write_params(os.path.join(out, POLICIES), {"step": step, "actor": actors})
 
 
 def main(argv=None) -> int:

@@ -57,7 +57,16 @@ import time
 
 import numpy as np
 
-from benchmarks.common import device_info, mean_interval, parse_only, welch_interval, write_json
+from benchmarks.common import (
+    device_info,
+    mean_interval,
+    parse_only,
+    read_params,
+    shapes,
+    welch_interval,
+    write_json,
+    write_params,
+)
 from train.result import cut_off, has_checkpoint, reaches, read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
@@ -227,10 +236,9 @@ def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
         "files": [],
     }
     import jax
-    from flax import serialization
 
     first = jax.tree.map(lambda x: x[0], actor) if trainer.config.runs > 1 else actor
-    _write_bytes(os.path.join(out, POLICY), serialization.msgpack_serialize(jax.device_get(first)))
+    write_params(os.path.join(out, POLICY), first)
     result["files"].append(POLICY)
     reason = video.check_rendering()
     if reason:
@@ -245,12 +253,6 @@ def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
 
 
 POLICY = "policy.msgpack"  # fig4.8's first seed's actor parameters, the video's policy
-
-
-def _write_bytes(path: str, data: bytes) -> None:
-    with open(path + ".tmp", "wb") as f:
-        f.write(data)
-    os.replace(path + ".tmp", path)
 
 
 def _tracking_video(out: str, budget: dict, trainer, actor) -> dict:
@@ -278,7 +280,6 @@ def render_video(report_dir: str) -> dict:
     config (``fig4.6-4.7/config.json``), for a report written where MuJoCo could not render
     or write MP4s; trains and evaluates nothing. Returns the item's updated result."""
     import jax
-    from flax import serialization
 
     from train.loop import Trainer
 
@@ -288,10 +289,8 @@ def render_video(report_dir: str) -> dict:
     like = trainer.params_like()["actor"]
     if trainer.config.runs > 1:
         like = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), like)
-    with open(os.path.join(out, POLICY), "rb") as f:
-        actor = serialization.msgpack_restore(f.read())
-    want = jax.tree.map(lambda x: tuple(x.shape), like)
-    got = jax.tree.map(lambda x: tuple(x.shape), actor)
+    actor = read_params(os.path.join(out, POLICY))
+    want, got = shapes(like), shapes(actor)
     if want != got:
         raise ValueError(f"{out}/{POLICY} does not fit fig4.6-4.7's config: {got} != {want}")
     budget = BUDGETS[result.get("budget", "full")]
