@@ -65,13 +65,9 @@ GRID = tuple(round(0.2 + 0.1 * i, 1) for i in range(39))  # 0.2 ... 4.0 kg
 def _only_time_limit(extra: list[str]) -> bool:
     """Whether the training flags ask for nothing but ``--max_seconds`` (which changes nothing
     in a finished training, so ``--resume`` need not start it again)."""
-    rest = list(extra)
-    for i, flag in enumerate(extra):
-        if flag == "--max_seconds" and i + 1 < len(extra):
-            rest[i : i + 2] = [None, None]
-        elif flag.startswith("--max_seconds="):
-            rest[i] = None
-    return all(x is None for x in rest)
+    p = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    p.add_argument("--max_seconds")
+    return not p.parse_known_args(extra)[1]
 
 
 def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str]:
