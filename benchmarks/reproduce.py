@@ -394,16 +394,10 @@ def item_power(
     import envs
 
     dt = envs.make("reacher2d", neb=False).dt  # the control period (2 x 0.05 s)
+    per_chunk = chunk_power(rows, runs, dt)  # (chunks, runs)
     # Average power per episode while learning, over the last half of the logged chunks.
-    late = rows[len(rows) // 2 :]
-    power = np.mean(
-        [
-            _per_run(r["episode_energy_out"], runs)
-            / np.maximum(_per_run(r["episode_length"], runs) * dt, 1e-9)
-            for r in late
-        ],
-        axis=0,
-    )
+    power = per_chunk[len(rows) // 2 :].mean(axis=0)
+    plot_power(os.path.join(out, "power.png"), [r["step"] for r in rows], per_chunk, seeds)
     k8, k1000 = mean_interval(power[:seeds]), mean_interval(power[seeds:])
     verdict, gap = power_verdict(power[:seeds], power[seeds:])
     return {
@@ -416,8 +410,54 @@ def item_power(
         "power_k8": power[:seeds].tolist(),
         "power_k1000": power[seeds:].tolist(),
         "train_seconds": seconds,
-        "files": ["tank.png"],
+        "files": ["power.png", "tank.png"],
     }
+
+
+def chunk_power(rows: list[dict], runs: int, dt: float) -> np.ndarray:
+    """``(chunks, runs)`` average power (W) of each logged chunk's finished episodes: their
+    energy out over their duration (episode length x control period ``dt``)."""
+    return np.stack(
+        [
+            _per_run(r["episode_energy_out"], runs)
+            / np.maximum(_per_run(r["episode_length"], runs) * dt, 1e-9)
+            for r in rows
+        ]
+    )
+
+
+def plot_power(path: str, steps, power: np.ndarray, seeds: int) -> None:
+    """Fig. 4.10: average power per logged chunk for K = 8 (runs ``:seeds``) and K = 1000
+    (the rest), every seed thin, the mean over seeds thick, the thesis's ~4 W dashed, and the
+    last half of training (where the item averages) shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.asarray(steps, np.float64)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for label, part, color in (
+        ("K = 8", power[:, :seeds], "tab:blue"),
+        ("K = 1000", power[:, seeds:], "tab:red"),
+    ):
+        ax.plot(steps, part, color=color, alpha=0.3, lw=1)
+        ax.plot(
+            steps,
+            part.mean(axis=1),
+            color=color,
+            lw=2.2,
+            label=f"{label} (mean of {part.shape[1]})",
+        )
+    ax.axhline(4.0, color="k", ls="--", lw=1, label="thesis, K = 1000 (about 4 W)")
+    ax.axvspan(steps[len(steps) // 2], steps[-1], color="0.9", zorder=0, label="averaged")
+    ax.set_xlabel("env steps (per run)")
+    ax.set_ylabel("average power (W)")
+    ax.set_title("Average power while learning, stationary targets (Fig. 4.10)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def item_table52(
