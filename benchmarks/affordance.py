@@ -53,7 +53,8 @@ import time
 
 import numpy as np
 
-from benchmarks.common import mean_interval, read_params, shapes, write_params
+from benchmarks.common import mean_interval
+from train.params import read_params, shapes, write_params
 from train.result import cut_off, has_checkpoint
 
 # Table 5.2 of the thesis: K -> soft mass limit in kg.

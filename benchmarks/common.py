@@ -165,32 +165,6 @@ def write_json(path: str, obj: dict) -> None:
     os.replace(path + ".tmp", path)
 
 
-def write_params(path: str, tree) -> None:
-    """Write a pytree of arrays (parameters, with any scalars beside them) atomically as
-    flax msgpack; :func:`read_params` reads it back."""
-    import jax
-    from flax import serialization
-
-    with open(path + ".tmp", "wb") as f:
-        f.write(serialization.msgpack_serialize(jax.device_get(tree)))
-    os.replace(path + ".tmp", path)
-
-
-def read_params(path: str):
-    from flax import serialization
-
-    with open(path, "rb") as f:
-        return serialization.msgpack_restore(f.read())
-
-
-def shapes(tree):
-    """The pytree of ``tree``'s array shapes (arrays or ``jax.eval_shape`` output), for
-    checking that saved parameters fit a config before they are used."""
-    import jax
-
-    return jax.tree.map(lambda x: tuple(x.shape), tree)
-
-
 def summarize_result(result: dict) -> dict:
     """Overhead ratios against the target, and nebjax / peer ratios, from the measured rows."""
     out = {}

@@ -61,12 +61,10 @@ from benchmarks.common import (
     device_info,
     mean_interval,
     parse_only,
-    read_params,
-    shapes,
     welch_interval,
     write_json,
-    write_params,
 )
+from train.params import read_params, shapes, write_params
 from train.result import cut_off, has_checkpoint, reaches, read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")

@@ -44,6 +44,7 @@ RUN_OUTPUTS = (
     "metrics.jsonl",
     "metrics.csv",
     "checkpoints",
+    "best_actor.msgpack",
     "return.png",
     "tank.png",
     "eval.json",
@@ -592,7 +593,7 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
     import jax
     from tqdm import tqdm
 
-    from train import checkpoint, plots
+    from train import checkpoint, params, plots
     from train.loop import host_stats
     from train.tensorboard import TensorBoardLog, run_names
 
@@ -609,9 +610,12 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
     )
     state = programs.init()
     start_chunk = 0
+    best_path, best = os.path.join(run_dir, params.BEST), None
     if args.resume and checkpoint.latest_step(run_dir) is not None:
         step, state = checkpoint.restore(run_dir, state)
         start_chunk = step // tc.log_every
+        if os.path.exists(best_path):
+            best = params.read_params(best_path)
     chunk, evaluate = programs.chunk, programs.evaluate
     bar = tqdm(
         total=tc.total_steps,
@@ -645,6 +649,12 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
             row.update(
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
+            if "eval/success_rate" in ev:  # each run's best actor so far, for studies of it
+                best, improved = params.keep_best(
+                    best, state.agent.actor, ev["eval/success_rate"], steps, tc.runs
+                )
+                if improved.any():
+                    params.write_params(best_path, best)
             row["eval_wall_time"] = time.time() - t_start  # this evaluation included
             if "eval/success_rate" in ev and tracker.update(
                 ev["eval/success_rate"], row["eval_wall_time"]
