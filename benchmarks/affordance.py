@@ -14,6 +14,11 @@ longer than one sitting is the same command run again, each time with ``--max_se
 
 The soft limit, operationally (README, "Experiment 2"):
 
+0. *Actor.* Each run's actor at its best evaluation during training (the highest eval
+   success under the task's rule, first reached; the trainer keeps it in the run's
+   ``best_actor.msgpack``), since the arm's DDPG runs can lose the task late in training
+   and a run that has lost it shows no limit. ``--actor final`` measures the last actors
+   instead.
 1. *Preferred side.* ``--episodes`` episodes with both boxes at the lightest mass (0.2 kg);
    the side (``q > 0``: past the ``+pi/4`` box) of most of those that reach the target is
    the run's preferred side. A run none of whose light episodes reaches the target has no
@@ -37,9 +42,10 @@ Writes ``soft_limit.json`` (per-run limits and push/round/fail shares per mass, 
 and 95% t-interval over runs with a limit, the thesis's values, the device, wall-clock
 times) and ``push_share.png`` under ``--out``; with training, also the run's
 ``config.json``, ``metrics.jsonl`` and training plots (not its checkpoints, which stay in
-``--run_dir``). Before measuring it writes every run's actor to ``--out``'s
-``policies.msgpack`` (8 MB for the 12 runs), so that ``--run OUT`` measures them later, on
-any machine, where the checkpoint (with its replay buffers) is gone.
+``--run_dir``). Before measuring it writes the measured actors (every run's, with the step
+each is from) to ``--out``'s ``policies.msgpack`` (8 MB for the 12 runs), so that ``--run
+OUT`` measures them later, on any machine, where the checkpoint (with its replay buffers)
+is gone.
 """
 
 from __future__ import annotations
@@ -54,7 +60,7 @@ import time
 import numpy as np
 
 from benchmarks.common import mean_interval
-from train.params import read_params, shapes, write_params
+from train.params import BEST, read_params, shapes, write_params
 from train.result import cut_off, has_checkpoint
 
 # Table 5.2 of the thesis: K -> soft mass limit in kg.
@@ -261,13 +267,17 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
     plt.close(fig)
 
 
-POLICIES = "policies.msgpack"  # every run's actor, stacked, and the step: all a measurement needs
+POLICIES = (
+    "policies.msgpack"  # the measured actors, stacked, and their steps: all a measurement needs
+)
 
 
-def load(run_dir: str, episode_length: int | None = None):
-    """``(trainer, actors, sweep, step)`` of a finished run (every vmapped run's actor): from
-    its checkpoint, or where it has none from its :data:`POLICIES` file (a study's ``--out``
-    folder, which also holds the run's ``config.json``)."""
+def load(run_dir: str, actor: str = "best", episode_length: int | None = None):
+    """``(trainer, actors, sweep, steps)`` of a finished run: every vmapped run's ``actor``
+    (``"best"``: its best-evaluated one, ``"final"``: its last) and the step each is from,
+    ``(runs,)``. From the training's folder (its checkpoint and ``best_actor.msgpack``), or
+    where it has no checkpoint from its :data:`POLICIES` file (a study's ``--out`` folder,
+    which also holds the run's ``config.json``)."""
     from train import checkpoint
     from train.loop import Trainer
 
@@ -277,24 +287,42 @@ def load(run_dir: str, episode_length: int | None = None):
     tc = trainer.config
     if tc.runs < 2:
         raise SystemExit(f"{run_dir}: the study needs a run with several runs (--seeds/--sweep)")
+    want = shapes(trainer.params_like()["actor"])
     if has_checkpoint(run_dir):
-        step, params = checkpoint.restore_params(run_dir, trainer.params_like())
-        return trainer, params["actor"], trainer.run_sweep_values(), step
-    path = os.path.join(run_dir, POLICIES)
-    if not os.path.exists(path):
-        raise SystemExit(f"{run_dir}: neither a checkpoint nor {POLICIES} to measure")
-    saved = read_params(path)
-    got, want = shapes(saved["actor"]), shapes(trainer.params_like()["actor"])
+        if actor == "final":
+            step, params = checkpoint.restore_params(run_dir, trainer.params_like())
+            saved = {"actor": params["actor"], "step": np.full(tc.runs, step)}
+        elif os.path.exists(os.path.join(run_dir, BEST)):
+            saved = read_params(os.path.join(run_dir, BEST))
+        else:
+            raise SystemExit(
+                f"{run_dir}: no {BEST} (the run never evaluated, or predates it): measure "
+                "its last actors with --actor final"
+            )
+        path = run_dir
+    else:
+        path = os.path.join(run_dir, POLICIES)
+        if not os.path.exists(path):
+            raise SystemExit(f"{run_dir}: neither a checkpoint nor {POLICIES} to measure")
+        saved = read_params(path)
+        which = saved.get("which", "final")  # files written before "which" held final actors
+        if which != actor:
+            raise SystemExit(f"{path} holds the {which} actors, not the {actor} ones (--actor)")
+    got = shapes(saved["actor"])
     if got != want:
         raise SystemExit(f"{path} does not fit {run_dir}/config.json: {got} != {want}")
-    return trainer, saved["actor"], trainer.run_sweep_values(), int(saved["step"])
+    steps = np.broadcast_to(np.asarray(saved["step"], np.int64), (tc.runs,))
+    return trainer, saved["actor"], trainer.run_sweep_values(), steps
 
 
-def save_policies(out: str, actors, step: int) -> None:
-    """Write every run's actor and the training's step to ``out/`` :data:`POLICIES`
-    (atomically): the measurement can then run later from ``out`` alone (``--run OUT``), on
-    any machine, where the training's checkpoint (with its replay buffers) is not."""
-    write_params(os.path.join(out, POLICIES), {"step": step, "actor": actors})
+def save_policies(out: str, actors, steps, which: str) -> None:
+    """Write the measured actors (``which``: ``"best"`` or ``"final"``) and each one's step
+    to ``out/`` :data:`POLICIES` (atomically): the measurement can then run later from
+    ``out`` alone (``--run OUT``), on any machine, where the training's checkpoint (with its
+    replay buffers) is not."""
+    write_params(
+        os.path.join(out, POLICIES), {"step": np.asarray(steps), "actor": actors, "which": which}
+    )
 
 
 def main(argv=None) -> int:
@@ -307,6 +335,12 @@ def main(argv=None) -> int:
         action="store_true",
         help="continue --run_dir's training from its last checkpoint where it has one; "
         "measure only once the training has finished",
+    )
+    p.add_argument(
+        "--actor",
+        choices=("best", "final"),
+        default="best",
+        help="each run's best-evaluated actor (default) or its last one",
     )
     p.add_argument("--episodes", type=int, default=64, help="episodes per (run, mass)")
     p.add_argument("--noise", type=float, default=0.05, help="action noise std in the study")
@@ -358,8 +392,9 @@ def main(argv=None) -> int:
 
     from benchmarks.common import device_info, write_json
 
-    trainer, actors, sweep, step = load(run_dir)
-    save_policies(args.out, actors, step)  # before measuring: a cut-off measurement loses none
+    trainer, actors, sweep, steps = load(run_dir, args.actor)
+    # Before measuring: a cut-off measurement loses none.
+    save_policies(args.out, actors, steps, args.actor)
     t0 = time.time()
     result = measure(
         trainer, actors, sweep, jax.random.PRNGKey(args.seed), args.episodes, args.noise, grid
@@ -369,7 +404,8 @@ def main(argv=None) -> int:
     out = {
         "device": device_info(),
         "run_dir": run_dir,
-        "checkpoint_step": step,
+        "actor": args.actor,
+        "actor_steps": [int(x) for x in steps],
         "command": "python -m benchmarks.affordance " + " ".join(argv or sys.argv[1:]),
         "definition": "soft limit: mass on the preferred side at which the push-through share "
         "first falls below 0.5 (linear interpolation), other box 0.2 kg; see module docstring",

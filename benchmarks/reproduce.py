@@ -91,7 +91,7 @@ BUDGETS = {
         "eval_episodes": 4,
         "video": (96, 72),
         "table5.2": ["--seeds", "1", "--num_envs", "8", "--total_steps", "64", "--log_every"]
-        + ["32", "--eval_every", "0", "--eval_envs", "4", *_TINY],
+        + ["32", "--eval_every", "64", "--eval_envs", "4", *_TINY],  # the best actor's eval
         "table5.2_measure": ["--episodes", "2", "--grid_step", "1.9"],
         "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "40", "--buffer"]
         + ["40", "--seeds", "2", "--episode_length", "10", "--eval_episodes", "1", "--tiny"]

@@ -171,7 +171,7 @@ def test_resume_of_a_finished_training_measures_it_without_starting_the_training
         lambda cmd, *a, **k: calls.append(cmd[3:]) or subprocess.CompletedProcess(cmd, 0),
     )
 
-    def load(path):
+    def load(path, actor="best"):
         raise RuntimeError(f"measuring {path}")
 
     monkeypatch.setattr(affordance, "load", load)
@@ -191,8 +191,9 @@ STUDY_CONFIG = "benchmarks/results/reproduce-h200/table5.2-training/config.json"
 
 
 def test_the_policies_file_lets_a_run_be_measured_without_its_checkpoint(tmp_path):
-    """``save_policies`` writes every run's actor beside the study's ``config.json``; ``load``
-    of that folder (``--run OUT``) returns them, and refuses a file of other shapes."""
+    """``save_policies`` writes the measured actors and their steps beside the study's
+    ``config.json``; ``load`` of that folder (``--run OUT``) returns them, and refuses a file
+    of other shapes or of the other kind of actor (best or final)."""
     import shutil
 
     shutil.copy(STUDY_CONFIG, tmp_path / "config.json")
@@ -201,12 +202,37 @@ def test_the_policies_file_lets_a_run_be_measured_without_its_checkpoint(tmp_pat
     actors = jax.tree.map(lambda x: rng.normal(size=x.shape).astype(x.dtype), like)
     with pytest.raises(SystemExit, match="neither a checkpoint nor policies.msgpack"):
         affordance.load(str(tmp_path))
-    affordance.save_policies(str(tmp_path), actors, 4096000)
-    _, got, sweep, step = affordance.load(str(tmp_path))
-    assert step == 4096000 and list(sweep) == [1.5] * 4 + [2.0] * 4 + [2.5] * 4
+    steps = np.arange(12) * 1024000
+    affordance.save_policies(str(tmp_path), actors, steps, "best")
+    _, got, sweep, got_steps = affordance.load(str(tmp_path), "best")
+    assert list(got_steps) == list(steps) and list(sweep) == [1.5] * 4 + [2.0] * 4 + [2.5] * 4
     same = jax.tree.map(lambda a, b: bool(np.array_equal(a, b)), got, actors)
     assert jax.tree.all(same)
+    with pytest.raises(SystemExit, match="holds the best actors, not the final ones"):
+        affordance.load(str(tmp_path), "final")
     first = jax.tree.map(lambda x: x[:1], actors)  # one run's actor, not twelve
-    affordance.save_policies(str(tmp_path), first, 4096000)
+    affordance.save_policies(str(tmp_path), first, steps, "best")
     with pytest.raises(SystemExit, match="does not fit"):
+        affordance.load(str(tmp_path), "best")
+
+
+def test_the_best_actors_come_from_the_training_folder_where_it_has_its_checkpoint(tmp_path):
+    """``--actor best`` (the default) in the training's folder reads the trainer's
+    ``best_actor.msgpack``, each run's actor with its own step; without the file it says so
+    and names ``--actor final``."""
+    import shutil
+
+    from train import params
+
+    shutil.copy(STUDY_CONFIG, tmp_path / "config.json")
+    (tmp_path / "checkpoints" / "4096000").mkdir(parents=True)
+    like = Trainer.from_run(str(tmp_path)).params_like()["actor"]
+    with pytest.raises(SystemExit, match="no best_actor.msgpack.*--actor final"):
         affordance.load(str(tmp_path))
+    actors = jax.tree.map(lambda x: np.full(x.shape, 0.5, x.dtype), like)
+    steps = np.repeat([1024000, 3072000, 4096000], 4)
+    best = {"step": steps, "success": np.linspace(0.5, 0.9, 12), "actor": actors}
+    params.write_params(str(tmp_path / params.BEST), best)
+    _, got, _, got_steps = affordance.load(str(tmp_path))
+    assert list(got_steps) == list(steps)
+    assert jax.tree.all(jax.tree.map(lambda a: bool(np.all(a == 0.5)), got))

@@ -52,4 +52,4 @@ def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them
     again = json.loads((out / "table5.2" / "result.json").read_text())
     assert again["train_seconds"] == first["train_seconds"]  # kept in the report's folder
     soft = json.loads((out / "table5.2" / "soft_limit.json").read_text())
-    assert soft["checkpoint_step"] == 64
+    assert soft["actor"] == "best" and soft["actor_steps"] == [64] * 3  # its one evaluation
