@@ -267,9 +267,8 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
     plt.close(fig)
 
 
-POLICIES = (
-    "policies.msgpack"  # the measured actors, stacked, and their steps: all a measurement needs
-)
+# The measured actors, stacked, with their steps and which they are: all a measurement needs.
+POLICIES = "policies.msgpack"
 
 
 def load(run_dir: str, actor: str = "best", episode_length: int | None = None):

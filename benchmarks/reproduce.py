@@ -64,7 +64,7 @@ from benchmarks.common import (
     welch_interval,
     write_json,
 )
-from train.params import read_params, shapes, write_params
+from train.params import BEST, read_params, shapes, write_params
 from train.result import cut_off, has_checkpoint, reaches, read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
@@ -478,12 +478,20 @@ def item_table52(
             os.remove(policies)
     measure = budget["table5.2_measure"]
     if not fresh and not has_checkpoint(run_dir) and os.path.exists(policies):
-        print(f"  measuring the actors in {policies} (the training's checkpoint is not here)")
-        argv = ["--out", out, "--run", out, *measure]
+        which = read_params(policies).get("which", "final")  # files of old held final actors
+        print(
+            f"  measuring the {which} actors in {policies} (the training's checkpoint is not here)"
+        )
+        argv = ["--out", out, "--run", out, "--actor", which, *measure]
     else:
         resume = [] if fresh else ["--resume"]
         argv = ["--out", out, "--run_dir", run_dir, *resume, *budget["table5.2"], *measure]
         argv += limit
+        best = os.path.join(run_dir, BEST)
+        if not fresh and has_checkpoint(run_dir) and cut_off(run_dir) is None:
+            if not os.path.exists(best):  # finished before the trainer kept best actors
+                print(f"  {run_dir} has no {BEST}: measuring its last actors")
+                argv += ["--actor", "final"]
     t0 = time.time()
     if affordance.main(argv):
         raise RuntimeError("the Table 5.2 study failed")
@@ -502,8 +510,11 @@ def item_table52(
     )
     return {
         "thesis": "soft mass limit rises with K: 2.5 / 2.6 / 3.0 kg for K = 1.5 / 2.0 / 2.5",
-        "value": "; ".join(parts),
+        "value": "; ".join(parts)
+        + (" (each run's best-evaluated actor)" if s["actor"] == "best" else " (last actors)"),
         "verdict": "reproduced" if rising and all(close) else "differs (see soft_limit.json)",
+        "actor": s["actor"],
+        "actor_steps": s["actor_steps"],
         "train_seconds": train_seconds,
         "measure_seconds": s["measure_seconds"],
         "files": ["soft_limit.json", "push_share.png", affordance.POLICIES],

@@ -236,3 +236,31 @@ def test_the_best_actors_come_from_the_training_folder_where_it_has_its_checkpoi
     _, got, _, got_steps = affordance.load(str(tmp_path))
     assert list(got_steps) == list(steps)
     assert jax.tree.all(jax.tree.map(lambda a: bool(np.all(a == 0.5)), got))
+
+
+def test_reproduce_measures_the_kind_of_actor_that_is_there(tmp_path, monkeypatch):
+    """``nebjax reproduce``'s table5.2 item passes ``--actor``: the kind its saved actors are
+    (where the training's checkpoint is gone), and ``final`` for a finished training that has
+    no best actors (one trained before they were kept)."""
+    import json
+
+    from benchmarks import reproduce
+
+    calls = []
+    monkeypatch.setattr(affordance, "main", lambda argv: calls.append(argv) or 1)
+    out, run_dir = tmp_path / "out", tmp_path / "run"
+    out.mkdir()
+    affordance.save_policies(str(out), {"w": np.zeros((12, 2))}, np.zeros(12), "best")
+    with pytest.raises(RuntimeError, match="Table 5.2 study failed"):
+        reproduce.item_table52(str(out), reproduce.BUDGETS["smoke"], str(run_dir))
+    assert calls[-1][calls[-1].index("--actor") + 1] == "best" and "--run" in calls[-1]
+    (run_dir / "checkpoints" / "64").mkdir(parents=True)
+    (run_dir / "metrics.jsonl").write_text(json.dumps({"step": 64, "stopped_by": "total_steps"}))
+    (run_dir / "config.json").write_text(json.dumps({"train": {"total_steps": 64}}))
+    with pytest.raises(RuntimeError):
+        reproduce.item_table52(str(out), reproduce.BUDGETS["smoke"], str(run_dir))
+    assert calls[-1][-2:] == ["--actor", "final"] and "--resume" in calls[-1]
+    (run_dir / "best_actor.msgpack").write_bytes(b"")
+    with pytest.raises(RuntimeError):
+        reproduce.item_table52(str(out), reproduce.BUDGETS["smoke"], str(run_dir))
+    assert "--actor" not in calls[-1]  # the study's default: the best actors

@@ -39,3 +39,13 @@ def test_keep_best_of_a_single_run_and_its_file_round_trip(tmp_path):
     assert params.shapes(back["actor"]) == params.shapes(best["actor"])
     np.testing.assert_array_equal(back["actor"]["w"], best["actor"]["w"])
     assert float(back["success"][0]) == 0.9 and not (tmp_path / (params.BEST + ".tmp")).exists()
+
+
+def test_best_at_resets_the_entries_of_a_trajectory_after_the_checkpoint():
+    best = {"step": np.array([8, 24, 16]), "success": np.array([0.2, 0.9, 0.5])}
+    best["actor"] = _actor([7, 8, 9], 3)
+    at, reset = params.best_at(best, 16)
+    assert reset == 1 and list(at["success"]) == [0.2, -np.inf, 0.5]
+    again, improved = params.keep_best(at, _actor([1, 2, 3], 3), [0.1, 0.0, 0.5], 24, 3)
+    assert list(improved) == [False, True, False] and list(again["step"]) == [8, 24, 16]
+    np.testing.assert_allclose(again["actor"]["w"][:, 0, 0], [7, 2, 9])

@@ -48,7 +48,7 @@ def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them
     capsys.readouterr()
     assert main([*argv, "--only", "table5.2"]) == 0
     printed = capsys.readouterr().out
-    assert "measuring the actors in" in printed and "nebjax train" not in printed
+    assert "measuring the best actors in" in printed and "nebjax train" not in printed
     again = json.loads((out / "table5.2" / "result.json").read_text())
     assert again["train_seconds"] == first["train_seconds"]  # kept in the report's folder
     soft = json.loads((out / "table5.2" / "soft_limit.json").read_text())

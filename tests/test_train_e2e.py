@@ -277,39 +277,48 @@ def test_a_task_of_ones_own_trains_from_the_command_line_as_module_colon_task(tm
         main(["train", "--env", "no_such_tasks:pusher", "--out", str(tmp_path / "never")])
 
 
-def test_each_runs_best_actor_is_kept_across_a_resume(tmp_path):
-    """``best_actor.msgpack``: per run, the actor of its highest eval success, first reached;
-    a resumed run goes on from the file the first sitting left. Real evaluations of the toy
-    task, so the successes are whatever the two seeds reach."""
+def test_each_runs_best_actor_is_kept_across_a_resume(tmp_path, monkeypatch):
+    """``best_actor.msgpack``: per run, the actor of its highest eval success, first reached,
+    written with each checkpoint; a resumed run goes on from the file the first sitting left.
+    The evaluation is a stand-in whose success is a hash of the actor's weights (so it moves
+    as they train, differently per seed), and every checkpoint is kept, so that each run's
+    best can be checked against the actor of its step."""
+    import functools
+
     from train import params
 
+    def evaluate(self, actor_params, key, sweep=None):
+        w = jax.tree.leaves(actor_params)[0]
+        return {"eval/success_rate": jnp.mod(jnp.abs(w).sum() * 1e4, 1.0)}
+
+    monkeypatch.setattr(Trainer, "evaluate", evaluate)
+    monkeypatch.setattr(checkpoint, "manager", functools.partial(checkpoint.manager, max_to_keep=9))
     out = tmp_path / "run"
     argv = ["train", "--env", toy_env.NAME, "--num_envs", "4", "--total_steps", "40"]
     argv += ["--log_every", "8", "--eval_every", "8", "--eval_envs", "4", "--seeds", "2"]
-    argv += ["--learner.batch_size", "4", "--learner.buffer_capacity", "64"]
-    argv += ["--learner.actor_hidden", "8", "--learner.critic_hidden", "8", "--quiet"]
+    argv += ["--checkpoint_every", "8", "--learner.batch_size", "4"]
+    argv += ["--learner.buffer_capacity", "64", "--learner.actor_hidden", "8"]
+    argv += ["--learner.critic_hidden", "8", "--quiet"]
     assert main([*argv, "--out", str(out), "--max_seconds", "1e-9"]) == 0  # one chunk
     first = params.read_params(str(out / params.BEST))
     assert list(first["step"]) == [8, 8]
-    trainer = Trainer.from_run(str(out))
-    _, at8 = checkpoint.restore_params(str(out), trainer.params_like())
+    # What the resume must go on from: seed 0's first actor unbeatable, seed 1's worthless.
+    params.write_params(str(out / params.BEST), {**first, "success": np.array([2.0, -1.0])})
     assert main(["train", "--resume", str(out), "--quiet", "--max_seconds", "0"]) == 0
     rows = [json.loads(x) for x in open(out / "metrics.jsonl")]
-    assert [r["step"] for r in rows] == [8, 16, 24, 32, 40]
+    steps = np.array([r["step"] for r in rows])
+    assert list(steps) == [8, 16, 24, 32, 40]
     success = np.array([r["eval/success_rate"] for r in rows])  # (evals, runs)
+    assert len(set(success.ravel().round(6))) > 2  # the stand-in's success moves
+    success[0] = [2.0, -1.0]  # the first sitting's, as the resume read them
     best = params.read_params(str(out / params.BEST))
     np.testing.assert_allclose(best["success"], success.max(0), rtol=1e-6)
-    steps = np.array([r["step"] for r in rows])
     np.testing.assert_array_equal(best["step"], steps[np.argmax(success, axis=0)])
-    _, final = checkpoint.restore_params(str(out), trainer.params_like())
-    assert params.shapes(best["actor"]) == params.shapes(final["actor"])
-    # The best is the actor of its step, where a checkpoint of that step was kept (the
-    # sittings' last ones): at least one run's.
-    kept = {8: at8, 40: final}
-    checked = [r for r in range(2) if int(best["step"][r]) in kept]
-    assert checked
-    for r in checked:
-        want = jax.tree.leaves(kept[int(best["step"][r])]["actor"])
+    assert best["step"][0] == 8 and best["step"][1] > 8
+    like = Trainer.from_run(str(out)).params_like()
+    for r in range(2):
+        _, at = checkpoint.restore_params(str(out), like, step=int(best["step"][r]))
+        want = jax.tree.leaves(at["actor"])
         for a, b in zip(jax.tree.leaves(best["actor"]), want, strict=True):
             np.testing.assert_array_equal(a[r], np.asarray(b)[r])
     # A fresh run over the folder starts its own best.

@@ -610,12 +610,22 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
     )
     state = programs.init()
     start_chunk = 0
+    # Each run's best-evaluated actor, written with every checkpoint (params.keep_best).
     best_path, best = os.path.join(run_dir, params.BEST), None
     if args.resume and checkpoint.latest_step(run_dir) is not None:
         step, state = checkpoint.restore(run_dir, state)
         start_chunk = step // tc.log_every
         if os.path.exists(best_path):
-            best = params.read_params(best_path)
+            best, reset = params.best_at(params.read_params(best_path), step)
+            if reset:
+                print(f"nebjax: {reset} best actors were from after step {step}: reset")
+            if int(best.get("eval_envs", tc.eval_envs)) != tc.eval_envs:
+                print(
+                    f"nebjax: warning: the best actors so far were evaluated on "
+                    f"{int(best['eval_envs'])} episodes, now {tc.eval_envs}"
+                )
+    elif os.path.exists(best_path):  # a resume with no checkpoint starts afresh
+        os.remove(best_path)
     chunk, evaluate = programs.chunk, programs.evaluate
     bar = tqdm(
         total=tc.total_steps,
@@ -650,11 +660,9 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
             if "eval/success_rate" in ev:  # each run's best actor so far, for studies of it
-                best, improved = params.keep_best(
+                best, _ = params.keep_best(
                     best, state.agent.actor, ev["eval/success_rate"], steps, tc.runs
                 )
-                if improved.any():
-                    params.write_params(best_path, best)
             row["eval_wall_time"] = time.time() - t_start  # this evaluation included
             if "eval/success_rate" in ev and tracker.update(
                 ev["eval/success_rate"], row["eval_wall_time"]
@@ -672,6 +680,8 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
         _write_metrics(run_dir, [row])
         tb.write(row)
         if tc.checkpoint_every and steps % tc.checkpoint_every == 0 or last:
+            if best is not None:  # never ahead of a checkpoint, but for a stop in between
+                params.write_params(best_path, {**best, "eval_envs": tc.eval_envs})
             checkpoint.save(run_dir, steps, state)
         ret = row["return"] if tc.runs == 1 else float(np.mean(row["return"]))
         post = {

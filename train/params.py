@@ -65,3 +65,13 @@ def keep_best(best: dict | None, actor, success, step: int, runs: int) -> tuple[
         "success": np.where(improved, success, np.asarray(best["success"])),
         "actor": jax.tree.map(pick, actor, best["actor"]),
     }, improved
+
+
+def best_at(best: dict, step: int) -> tuple[dict, int]:
+    """``best`` as it stood at checkpoint ``step``, for a run resumed there: an entry from a
+    later evaluation (a sitting stopped between writing the file and its checkpoint) is of a
+    trajectory the resume throws away, so its success is reset to -inf and the next
+    evaluation replaces it. Returns the best and how many entries were reset."""
+    later = np.asarray(best["step"]) > step
+    success = np.where(later, -np.inf, np.asarray(best["success"], np.float64))
+    return {**best, "success": success}, int(later.sum())
