@@ -36,7 +36,10 @@ Every episode starts from the same state and the policy is deterministic, so wit
 each (run, M) would be one episode repeated; the study adds Gaussian action noise of
 standard deviation ``--noise`` (default 0.05, the recipe's final exploration noise) so that
 the push share is a share. One jitted program plays every run's episodes (runs x
-episodes, vmapped) on given masses, and one more plays every grid mass at once.
+episodes, vmapped) on given masses, and one more plays ``--masses_per_part`` grid masses at
+once (13: the grid in three parts). Each part done is saved in ``--out``'s
+``measure_partial.npz``, so a measurement cut off (a machine's time limit) goes on from
+there when the same command runs again, on any machine that has ``--out``.
 
 Writes ``soft_limit.json`` (per-run limits and push/round/fail shares per mass, per-K mean
 and 95% t-interval over runs with a limit, the thesis's values, the device, wall-clock
@@ -51,6 +54,7 @@ is gone.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import shutil
 import subprocess
@@ -124,15 +128,30 @@ def outcomes(trainer, actor, sweep, box_mass, key, noise: float):
     return r["success_rate"], r["positive_side_rate"]
 
 
-def measure(trainer, actors, sweep, key, episodes: int, noise: float, grid=GRID) -> dict:
+def measure(
+    trainer,
+    actors,
+    sweep,
+    key,
+    episodes: int,
+    noise: float,
+    grid=GRID,
+    chunk: int = 0,
+    partial: str | None = None,
+    tag: str = "",
+) -> dict:
     """Preferred sides and push / round / fail shares on the grid, for every run at once.
 
     ``actors``: the runs' actor parameters stacked on a leading axis; ``sweep``: each run's
     swept value (or None). One jitted program plays ``episodes`` episodes of every run with
-    both boxes light; a second plays every grid mass at once, the heavy box on each run's
-    preferred side. Returns numpy arrays: ``light_success`` and
-    ``light_positive`` ``(runs,)``, ``side`` ``(runs,)`` (+1, -1, or 0 with no preferred
-    side), and ``push``, ``round``, ``fail`` ``(runs, len(grid))``.
+    both boxes light; a second plays ``chunk`` grid masses at once (0: all), the heavy box on
+    each run's preferred side, once per chunk. With ``partial`` (a file path) what is done
+    is saved there after each part, under ``tag`` (what is measured), and a later call with
+    the same tag goes on from it: a measurement cut off is continued, not started again.
+    Every (mass, run) has its own key whatever the chunks, so they change no result.
+    Returns numpy arrays: ``light_success`` and ``light_positive`` ``(runs,)``, ``side``
+    ``(runs,)`` (+1, -1, or 0 with no preferred side), and ``push``, ``round``, ``fail``
+    ``(runs, len(grid))``.
     """
     import jax
     import jax.numpy as jnp
@@ -145,21 +164,37 @@ def measure(trainer, actors, sweep, key, episodes: int, noise: float, grid=GRID)
         return outcomes(trainer, actor, value if has_sweep else None, box_mass, key, noise)
 
     play = jax.jit(jax.vmap(one_run))
-    # Every grid mass at once: a rollout costs its 200 sequential steps whatever the batch.
+    # Many grid masses at once: a rollout costs its 200 sequential steps whatever the batch.
     play_grid = jax.jit(jax.vmap(jax.vmap(one_run), in_axes=(None, None, 0, 0)))
     k_light, k_grid = jax.random.split(key)
+    n, chunk = len(grid), min(chunk or len(grid), len(grid))
+    done = {}
+    if partial and os.path.exists(partial):
+        with np.load(partial) as f:
+            if str(f["tag"]) == tag:
+                done = {k: f[k] for k in f.files if k != "tag"}
+                print(f"continuing the measurement in {partial}", flush=True)
 
-    ok, pos = (
-        np.asarray(x, bool)
-        for x in jax.device_get(
-            play(
-                actors,
-                values,
-                np.full((runs, episodes, 2), LIGHT, np.float32),
-                jax.random.split(k_light, runs),
+    def save():
+        if partial:
+            with open(partial + ".tmp", "wb") as f:
+                np.savez(f, tag=np.array(tag), **done)
+            os.replace(partial + ".tmp", partial)
+
+    if "ok" not in done:
+        done["ok"], done["pos"] = (
+            np.asarray(x, bool)
+            for x in jax.device_get(
+                play(
+                    actors,
+                    values,
+                    np.full((runs, episodes, 2), LIGHT, np.float32),
+                    jax.random.split(k_light, runs),
+                )
             )
         )
-    )
+        save()
+    ok, pos = done["ok"], done["pos"]
     n_ok, n_pos = ok.sum(1), pos.sum(1)
     side = np.where(n_ok == 0, 0, np.where(2 * n_pos >= n_ok, 1, -1))
     masses = np.asarray(grid, np.float32)[:, None]  # (grid, 1)
@@ -168,10 +203,19 @@ def measure(trainer, actors, sweep, key, episodes: int, noise: float, grid=GRID)
     heavy_neg = np.stack([light, masses], -1)
     pair = np.where((side >= 0)[None, :, None], heavy_pos, heavy_neg)  # (grid, runs, 2)
     box_mass = np.repeat(pair[:, :, None], episodes, axis=2).astype(np.float32)
-    keys = jax.random.split(k_grid, len(grid) * runs).reshape(len(grid), runs, -1)
-    ok_m, pos_m = (
-        np.asarray(x, bool) for x in jax.device_get(play_grid(actors, values, box_mass, keys))
-    )  # (grid, runs, episodes)
+    keys = jax.random.split(k_grid, n * runs).reshape(n, runs, -1)
+    for start in range(0, n, chunk):
+        if f"ok_m{start}" in done:
+            continue
+        # The last part padded to the others' size (its mass repeated): one compiled program.
+        idx = np.minimum(np.arange(start, start + chunk), n - 1)
+        part = jax.device_get(play_grid(actors, values, box_mass[idx], keys[idx]))
+        m = min(chunk, n - start)
+        done[f"ok_m{start}"], done[f"pos_m{start}"] = (np.asarray(x, bool)[:m] for x in part)
+        save()
+        print(f"  measured masses {grid[start]} ... {grid[start + m - 1]} kg", flush=True)
+    ok_m = np.concatenate([done[f"ok_m{s}"] for s in range(0, n, chunk)])
+    pos_m = np.concatenate([done[f"pos_m{s}"] for s in range(0, n, chunk)])  # (grid, runs, ep)
     on_side = np.where((side >= 0)[None, :, None], pos_m, ok_m & ~pos_m)
     push = on_side.mean(2).T  # (runs, grid)
     round_ = ok_m.mean(2).T - push
@@ -267,6 +311,7 @@ def plot(summary: dict, path: str, grid=GRID) -> None:
     plt.close(fig)
 
 
+PARTIAL = "measure_partial.npz"  # the parts of a measurement done so far (measure's partial)
 # The measured actors, stacked, with their steps and which they are: all a measurement needs.
 POLICIES = "policies.msgpack"
 
@@ -342,6 +387,13 @@ def main(argv=None) -> int:
         help="each run's best-evaluated actor (default) or its last one",
     )
     p.add_argument("--episodes", type=int, default=64, help="episodes per (run, mass)")
+    p.add_argument(
+        "--masses_per_part",
+        type=int,
+        default=13,
+        help="grid masses played in one program; each part done is saved in --out, so a "
+        "measurement cut off goes on from there when run again (0: all at once)",
+    )
     p.add_argument("--noise", type=float, default=0.05, help="action noise std in the study")
     p.add_argument("--seed", type=int, default=2024)
     p.add_argument(
@@ -350,6 +402,8 @@ def main(argv=None) -> int:
     args, extra = p.parse_known_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.masses_per_part < 0:
+        p.error(f"--masses_per_part must be >= 0, got {args.masses_per_part}")
     if not args.noise >= 0:
         p.error(f"--noise must be >= 0, got {args.noise}")
     if not 0 < args.grid_step <= GRID[-1] - GRID[0]:
@@ -394,9 +448,27 @@ def main(argv=None) -> int:
     trainer, actors, sweep, steps = load(run_dir, args.actor)
     # Before measuring: a cut-off measurement loses none.
     save_policies(args.out, actors, steps, args.actor)
+    partial = os.path.join(args.out, PARTIAL)
+    digest = hashlib.sha1()
+    for leaf in jax.tree.leaves(actors):
+        digest.update(np.asarray(leaf).tobytes())
+    tag = "|".join(
+        str(x)
+        for x in (args.actor, list(steps), args.seed, args.episodes, args.noise, grid)
+        + (args.masses_per_part, digest.hexdigest())
+    )
     t0 = time.time()
     result = measure(
-        trainer, actors, sweep, jax.random.PRNGKey(args.seed), args.episodes, args.noise, grid
+        trainer,
+        actors,
+        sweep,
+        jax.random.PRNGKey(args.seed),
+        args.episodes,
+        args.noise,
+        grid,
+        chunk=args.masses_per_part,
+        partial=partial,
+        tag=tag,
     )
     measure_seconds = time.time() - t0
     summary = summarize(result, sweep, grid)
@@ -409,14 +481,16 @@ def main(argv=None) -> int:
         "definition": "soft limit: mass on the preferred side at which the push-through share "
         "first falls below 0.5 (linear interpolation), other box 0.2 kg; see module docstring",
         "episodes_per_mass": args.episodes,
+        "masses_per_part": args.masses_per_part,
         "noise": args.noise,
         "grid_kg": list(grid),
         "train_seconds": train_seconds,
-        "measure_seconds": measure_seconds,
+        "measure_seconds": measure_seconds,  # this process's: not a cut-off one's before
         "total_seconds": time.time() - t_start,
         **summary,
     }
     write_json(os.path.join(args.out, "soft_limit.json"), out)
+    os.remove(partial)  # all of it is in soft_limit.json now
     plot(summary, os.path.join(args.out, "push_share.png"), grid)
     for k, s in summary["per_k"].items():
         lo = "" if s["low"] is None else f" [{s['low']:.2f}, {s['high']:.2f}]"

@@ -264,3 +264,44 @@ def test_reproduce_measures_the_kind_of_actor_that_is_there(tmp_path, monkeypatc
     with pytest.raises(RuntimeError):
         reproduce.item_table52(str(out), reproduce.BUDGETS["smoke"], str(run_dir))
     assert "--actor" not in calls[-1]  # the study's default: the best actors
+
+
+def test_measure_in_parts_gives_the_same_shares_and_goes_on_from_a_cut_off(tmp_path, monkeypatch):
+    """The grid in parts of ``chunk`` masses gives what one program gives; with ``partial``,
+    a call under the same tag takes the parts already saved (here: doctored ones, to show
+    they are read and not played again), one under another tag plays everything. A stand-in
+    for the rollout: an episode succeeds while the two boxes weigh under 3 kg, on the side
+    of the run's sign."""
+    from types import SimpleNamespace
+
+    def outcomes(trainer, actor, sweep, box_mass, key, noise):
+        ok = box_mass.sum(-1) < 3.0 + 0.0 * jax.random.uniform(key)
+        return ok, ok & (actor["sign"] > 0)
+
+    monkeypatch.setattr(affordance, "outcomes", outcomes)
+    trainer = SimpleNamespace(config=SimpleNamespace(sweep_field=None))
+    actors = {"sign": jnp.array([1.0, -1.0, 1.0])}
+    grid = (0.2, 1.0, 2.0, 2.9, 4.0)
+    key = jax.random.PRNGKey(0)
+    whole = affordance.measure(trainer, actors, None, key, 4, 0.0, grid)
+    np.testing.assert_array_equal(whole["side"], [1, -1, 1])
+    np.testing.assert_array_equal(whole["push"][0], [1, 1, 1, 0, 0])
+    path = str(tmp_path / affordance.PARTIAL)
+    parts = affordance.measure(trainer, actors, None, key, 4, 0.0, grid, 2, path, "a")
+    for name in ("push", "round", "fail", "side"):
+        np.testing.assert_array_equal(parts[name], whole[name])
+    with np.load(path) as f:
+        saved = dict(f)
+    assert sorted(k for k in saved if k.startswith("ok_m")) == ["ok_m0", "ok_m2", "ok_m4"]
+    # Cut off after the first part, and that part doctored: every episode there fails.
+    cut = {k: v for k, v in saved.items() if k in ("tag", "ok", "pos", "ok_m0", "pos_m0")}
+    cut["ok_m0"], cut["pos_m0"] = np.zeros_like(cut["ok_m0"]), np.zeros_like(cut["pos_m0"])
+    np.savez(path, **cut)
+    again = affordance.measure(trainer, actors, None, key, 4, 0.0, grid, 2, path, "a")
+    np.testing.assert_array_equal(again["push"][:, :2], 0.0)  # the saved part, read
+    np.testing.assert_array_equal(again["push"][:, 2:], whole["push"][:, 2:])  # the rest, played
+    with np.load(path) as f:
+        assert sorted(k for k in f.files if k.startswith("ok_m")) == ["ok_m0", "ok_m2", "ok_m4"]
+    np.savez(path, **cut)
+    other = affordance.measure(trainer, actors, None, key, 4, 0.0, grid, 2, path, "b")
+    np.testing.assert_array_equal(other["push"], whole["push"])  # another tag: all played
