@@ -231,6 +231,9 @@ def _old_run(path):
     os.makedirs(path / "checkpoints" / "96")
     (path / "config.json").write_text(json.dumps({"train": {}}))
     (path / "metrics.jsonl").write_text("{}\n")
+    os.makedirs(path / "tb" / "seed0")  # the old run's TensorBoard events
+    (path / "tb" / "seed0" / "events.out.tfevents.1").write_bytes(b"")
+    (path / "best_actor.msgpack").write_bytes(b"")
     (path / "notes.txt").write_text("mine")
 
 

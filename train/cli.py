@@ -45,6 +45,7 @@ RUN_OUTPUTS = (
     "metrics.csv",
     "checkpoints",
     "best_actor.msgpack",
+    "tb",
     "return.png",
     "tank.png",
     "eval.json",
