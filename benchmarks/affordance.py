@@ -452,11 +452,9 @@ def main(argv=None) -> int:
     digest = hashlib.sha1()
     for leaf in jax.tree.leaves(actors):
         digest.update(np.asarray(leaf).tobytes())
-    tag = "|".join(
-        str(x)
-        for x in (args.actor, list(steps), args.seed, args.episodes, args.noise, grid)
-        + (args.masses_per_part, digest.hexdigest())
-    )
+    # What the shares depend on: the actors themselves and the measurement's settings.
+    settings = (args.seed, args.episodes, args.noise, grid, args.masses_per_part)
+    tag = "|".join(str(x) for x in (digest.hexdigest(), *settings))
     t0 = time.time()
     result = measure(
         trainer,

@@ -487,11 +487,11 @@ def item_table52(
         resume = [] if fresh else ["--resume"]
         argv = ["--out", out, "--run_dir", run_dir, *resume, *budget["table5.2"], *measure]
         argv += limit
-        best = os.path.join(run_dir, BEST)
-        if not fresh and has_checkpoint(run_dir) and cut_off(run_dir) is None:
-            if not os.path.exists(best):  # finished before the trainer kept best actors
-                print(f"  {run_dir} has no {BEST}: measuring its last actors")
-                argv += ["--actor", "final"]
+        finished = not fresh and has_checkpoint(run_dir) and cut_off(run_dir) is None
+        if finished and not os.path.exists(os.path.join(run_dir, BEST)):
+            # Finished before the trainer kept best actors.
+            print(f"  {run_dir} has no {BEST}: measuring its last actors")
+            argv += ["--actor", "final"]
     t0 = time.time()
     if affordance.main(argv):
         raise RuntimeError("the Table 5.2 study failed")

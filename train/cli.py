@@ -660,15 +660,13 @@ def _run_training(args, saved, device, trainer, run_dir, has_cpu_form, t_start) 
             row.update(
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
-            if "eval/success_rate" in ev:  # each run's best actor so far, for studies of it
-                best, _ = params.keep_best(
-                    best, state.agent.actor, ev["eval/success_rate"], steps, tc.runs
-                )
             row["eval_wall_time"] = time.time() - t_start  # this evaluation included
-            if "eval/success_rate" in ev and tracker.update(
-                ev["eval/success_rate"], row["eval_wall_time"]
-            ):
-                row["solved_wall_time"] = tracker.times()
+            if "eval/success_rate" in ev:
+                success = ev["eval/success_rate"]
+                # Each run's best actor so far, for studies of it.
+                best, _ = params.keep_best(best, state.agent.actor, success, steps, tc.runs)
+                if tracker.update(success, row["eval_wall_time"]):
+                    row["solved_wall_time"] = tracker.times()
         out_of_time = bool(tc.max_seconds) and time.time() - t_start > tc.max_seconds
         solved = tc.stop_when_solved and tracker.done
         finished = i == tc.num_chunks - 1  # --max_seconds passed in the last chunk stops nothing
