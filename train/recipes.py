@@ -43,21 +43,22 @@ RECIPES: dict[str, dict[str, dict]] = {
     },
     # Experiment 2: Table 4.2 with batch 512 (Ch. 5), adapted for many envs as the reacher's
     # was: actor lr 1e-4, tau 0.005, rewards x0.1 (the +-500 end rewards become +-50), noise
-    # 0.2 -> 0.05 over the first half of the run (1,000 of 2,000 iterations). 2048 envs per
-    # run and 32 updates per step: the 12 runs of the Table 5.2 study (3 K x 4 seeds, one
-    # program) are 24,576 envs, where on an H200 the env steps at 78k env-steps/s against 57k
-    # at 12 x 512 (benchmarks/results/arm1d-h200/), and the gradient steps per env step (and
-    # so their count) are those of the earlier 512-env form. The study then trained at 64k
-    # env-steps/s and had 3 of its 12 runs at 90% eval success by half its steps
-    # (benchmarks/results/table5.2-h200-partial-2048envs/).
+    # 0.2 -> 0.05 over the first half of the run (1,000 of 2,000 iterations). 512 envs per
+    # run and 32 updates per step: 2,000 iterations of 32 gradient steps of 512, 1/16 gradient
+    # step per env step. The Table 5.2 study (3 K x 4 seeds, one program) then trains in 440 s
+    # on one H100, evaluations and compile included, and its 12 runs had 67% [46%, 88%] eval
+    # success at the end (benchmarks/results/table5.2-fast-h100/). The form before it, 2048
+    # envs and 4.096M steps (the same gradient steps on four times the env steps), had 53%
+    # [27%, 79%] and took 18 minutes on an H200 in two sittings
+    # (benchmarks/results/reproduce-h200/table5.2-training/).
     "arm1d_push": {
         "train": {
-            "num_envs": 2048,
-            "total_steps": 4_096_000,
-            "log_every": 102_400,
-            "eval_every": 1_024_000,
+            "num_envs": 512,
+            "total_steps": 1_024_000,
+            "log_every": 25_600,
+            "eval_every": 512_000,
             "eval_envs": 500,
-            "checkpoint_every": 4_096_000,
+            "checkpoint_every": 1_024_000,
         },
         "learner": {
             "actor_lr": 1e-4,
