@@ -369,7 +369,9 @@ def save_policies(out: str, actors, steps, which: str) -> None:
     )
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The command line's parser (also how ``nebjax reproduce --reuse`` reads a study's
+    measurement settings back from its ``command``)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="folder for soft_limit.json and the plots")
     p.add_argument("--run", default=None, help="measure this finished run; no training")
@@ -399,6 +401,11 @@ def main(argv=None) -> int:
     p.add_argument(
         "--grid_step", type=float, default=0.1, help="kg between grid masses (0.2 ... 4.0)"
     )
+    return p
+
+
+def main(argv=None) -> int:
+    p = parser()
     args, extra = p.parse_known_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")

@@ -42,12 +42,16 @@ that file and the training's ``config.json`` in the report alone, training nothi
 ``--reuse fig6.2=DIR`` builds that item from a study run before (an ``early_stopping``
 ``--out`` folder written with this budget's flags, which ``early_stopping --merge`` checks)
 instead of running it again; the item's result names the folder, and its device is the
-study's.
+study's. ``--reuse table5.2=DIR`` does the same with a ``benchmarks.affordance --out``
+folder whose training is the item's (the recipe under this budget's flags, checked setting
+by setting, ``--max_seconds`` aside), finished, and measured with the item's settings; its
+device is the measurement's.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -459,12 +463,19 @@ def plot_power(path: str, steps, power: np.ndarray, seeds: int) -> None:
 
 
 def item_table52(
-    out: str, budget: dict, run_dir: str, max_seconds: float = 0.0, fresh: bool = False
+    out: str,
+    budget: dict,
+    run_dir: str,
+    max_seconds: float = 0.0,
+    fresh: bool = False,
+    reuse: str | None = None,
 ) -> dict:
     """The study of :mod:`benchmarks.affordance`, its training continued (``--resume``) from
     ``run_dir``'s checkpoint unless ``fresh``. A training that finished where its checkpoint
     is gone now (another machine) left its actors in ``out`` (``affordance.POLICIES``): they
-    are measured without it. The training's seconds are kept in ``out`` for the same reason."""
+    are measured without it. The training's seconds are kept in ``out`` for the same reason.
+    With ``reuse``, the ``--out`` folder of a study run before with this budget's settings
+    (:func:`check_table52_reuse`): its results are copied into ``out``, nothing is run."""
     from benchmarks import affordance
 
     limit = ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
@@ -472,6 +483,8 @@ def item_table52(
     if os.path.exists(stale):  # a --force rerun: the measurement below writes it again
         os.remove(stale)
     policies = os.path.join(out, affordance.POLICIES)
+    if reuse:
+        return _table52_result(out, reuse)
     if fresh:
         _reset_train_seconds(out)
         if os.path.exists(policies):
@@ -500,6 +513,13 @@ def item_table52(
         raise Unfinished(_progress(run_dir))
     s = json.load(open(stale))
     train_seconds = _add_train_seconds(out, s["train_seconds"] or 0.0)
+    return _table52_summary(s, train_seconds)
+
+
+def _table52_summary(s: dict, train_seconds: float | None) -> dict:
+    """The item's result from a study's ``soft_limit.json``."""
+    from benchmarks import affordance
+
     parts, close = [], []
     for k, v in s["per_k"].items():
         parts.append(f"K={k}: {_ci(v)} kg (thesis {v['thesis']})")
@@ -508,17 +528,110 @@ def item_table52(
     rising = all(m is not None for m in means) and all(
         a < b for a, b in zip(means[:-1], means[1:], strict=True)
     )
+    why = [] if rising else ["the mean limit does not rise with K"]
+    if not all(close):
+        near = [k for k, c in zip(s["per_k"], close, strict=True) if c]
+        why.append(
+            f"within 0.3 kg of the thesis for {'K = ' + ', '.join(near) if near else 'no K'}"
+        )
+    # What the thesis's limit is: the policy going round instead. A run's push share can also
+    # fall because its pushes fail (the box too heavy for the motor, the tank emptied).
+    limited = [r for r in s["runs"] if r["status"] == "crossed"]
+    went_round = sum(_goes_round_past_limit(r) for r in limited)
     return {
         "thesis": "soft mass limit rises with K: 2.5 / 2.6 / 3.0 kg for K = 1.5 / 2.0 / 2.5",
         "value": "; ".join(parts)
-        + (" (each run's best-evaluated actor)" if s["actor"] == "best" else " (last actors)"),
-        "verdict": "reproduced" if rising and all(close) else "differs (see soft_limit.json)",
+        + (" (each run's best-evaluated actor)" if s["actor"] == "best" else " (last actors)")
+        + f"; past their limit, {went_round} of {len(limited)} runs go round more often than "
+        "they fail",
+        "verdict": "reproduced" if rising and all(close) else "differs: " + "; ".join(why),
+        "went_round": went_round,
         "actor": s["actor"],
         "actor_steps": s["actor_steps"],
         "train_seconds": train_seconds,
         "measure_seconds": s["measure_seconds"],
         "files": ["soft_limit.json", "push_share.png", affordance.POLICIES],
     }
+
+
+def _goes_round_past_limit(run: dict) -> bool:
+    """Whether, at the first grid mass where the run's push share is below 0.5, more of its
+    episodes go round than fail."""
+    below = [i for i, x in enumerate(run["push"]) if x < 0.5]
+    return bool(below) and run["round"][below[0]] > run["fail"][below[0]]
+
+
+def _table52_result(out: str, reuse: str) -> dict:
+    """The item built from the study in ``reuse`` (checked before anything started): its
+    measurement, plot and actors copied into ``out``."""
+    from benchmarks import affordance
+
+    for name in ("soft_limit.json", "push_share.png", affordance.POLICIES, "config.json"):
+        if os.path.exists(os.path.join(reuse, name)):
+            shutil.copy(os.path.join(reuse, name), os.path.join(out, name))
+    s = json.load(open(os.path.join(out, "soft_limit.json")))
+    rows = read_rows(reuse)
+    last = rows[-1] if rows else {}
+    # The training's own wall-clock where it ran in one sitting (each sitting counts from 0).
+    seconds = max(last.get("wall_time", 0.0), last.get("eval_wall_time", 0.0)) or None
+    result = _table52_summary(s, None)
+    result["reused"] = {
+        "from": reuse,
+        "device": s["device"],
+        "command": s["command"],
+        "training_last_wall_seconds": seconds,
+    }
+    result["value"] += f" (the study in {reuse})"
+    return result
+
+
+def check_table52_reuse(folder: str, budget: dict) -> str | None:
+    """Why ``folder`` (a :mod:`benchmarks.affordance` ``--out``) cannot stand for this
+    budget's ``table5.2`` item, or None: its training must be the one the item would run
+    (the recipe under the budget's flags, every setting but ``max_seconds`` the same) and
+    have reached its last step, and its measurement must have the item's settings."""
+    import shlex
+
+    from benchmarks import affordance
+    from train import cli
+
+    for name in ("soft_limit.json", "config.json", "metrics.jsonl"):
+        if not os.path.isfile(os.path.join(folder, name)):
+            return f"{folder} has no {name} (not a finished benchmarks.affordance study)"
+    saved = read_config(folder)
+    cmd = affordance.train_args("unused", budget["table5.2"])[1:]
+    at = cmd.index("--out")  # the run's folder and --overwrite: not settings
+    flags = cmd[:at] + cmd[at + 3 :]
+    train, learner, tank, env, _ = cli.resolve_train_flags(flags, None, "accelerator")
+    tc, lc = cli.build_configs(train, learner, tank, env)
+    want = {
+        "train": {k: v for k, v in dataclasses.asdict(tc).items() if k != "max_seconds"},
+        "learner": json.loads(json.dumps(dataclasses.asdict(lc))),  # tuples as lists
+        "tank": tank,
+        "env": env,
+    }
+    for group, values in want.items():
+        for key, value in values.items():
+            if saved.get(group, {}).get(key) != value:
+                return (
+                    f"{folder}'s training has {group}.{key} = "
+                    f"{saved.get(group, {}).get(key)!r}, the item's is {value!r}"
+                )
+        extra = set(saved.get(group, {})) - set(values) - {"max_seconds"}
+        if extra:
+            return f"{folder}'s training has {group} settings the item has not: {sorted(extra)}"
+    rows = read_rows(folder)
+    if not rows or rows[-1].get("step") != tc.total_steps:
+        step = rows[-1].get("step") if rows else None
+        return f"{folder}'s training stopped at step {step} of {tc.total_steps}"
+    s = json.load(open(os.path.join(folder, "soft_limit.json")))
+    p = affordance.parser()
+    theirs = vars(p.parse_known_args(shlex.split(s["command"])[3:])[0])
+    mine = vars(p.parse_known_args(["--out", folder, *budget["table5.2_measure"]])[0])
+    for key in ("actor", "episodes", "noise", "seed", "grid_step"):
+        if theirs[key] != mine[key]:
+            return f"{folder} was measured with --{key} {theirs[key]}, the item's is {mine[key]}"
+    return None
 
 
 def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:
@@ -674,7 +787,8 @@ def main(argv=None) -> int:
         "--reuse",
         default="",
         help="ITEM=DIR,...: build these items from a study run before with the same flags "
-        f"instead of running it ({', '.join(REUSABLE)}: an early_stopping --out folder)",
+        "instead of running it (fig6.2: an early_stopping --out folder; table5.2: a "
+        "benchmarks.affordance --out folder)",
     )
     p.add_argument(
         "--work",
@@ -695,6 +809,10 @@ def main(argv=None) -> int:
         p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
     reuse = _parse_reuse(p, args.reuse)
     budget = BUDGETS[args.budget]
+    if "table5.2" in reuse:
+        problem = check_table52_reuse(reuse["table5.2"], budget)
+        if problem:
+            p.error(f"--reuse table5.2: {problem}")
     for flag, folder in (("--out", args.out), ("--work", args.work)):
         if os.path.exists(folder) and not os.path.isdir(folder):
             p.error(f"{flag} {folder} is a file, not a folder")
@@ -737,7 +855,7 @@ def main(argv=None) -> int:
             elif item == "fig4.10":
                 r = item_power(out, budget, run_dir, args.max_seconds, fresh)
             elif item == "table5.2":
-                r = item_table52(out, budget, run_dir, args.max_seconds, fresh)
+                r = item_table52(out, budget, run_dir, args.max_seconds, fresh, reuse.get(item))
             else:
                 r = item_fig62(out, budget, reuse.get(item))
         except Unfinished as e:  # its training, stopped at --max_seconds
@@ -796,7 +914,8 @@ def _main_render(p: argparse.ArgumentParser, args) -> int:
     return 0
 
 
-REUSABLE = {"fig6.2": "early_stopping.json"}  # item -> the file its study folder holds
+# item -> the file its study folder holds
+REUSABLE = {"fig6.2": "early_stopping.json", "table5.2": "soft_limit.json"}
 
 
 def _parse_reuse(p: argparse.ArgumentParser, text: str) -> dict[str, str]:

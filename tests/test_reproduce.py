@@ -108,3 +108,66 @@ def test_reuse_refuses_a_study_run_with_other_flags(tmp_path):
     with pytest.raises(SystemExit):
         main([*argv, "--reuse", f"fig6.2={STUDY}"])
     assert not (tmp_path / "fig6.2" / "result.json").exists()
+
+
+TABLE52 = "benchmarks/results/table5.2-fast-h100"  # a committed study with the recipe's training
+
+
+def test_reuse_builds_table52_from_a_study_with_the_recipes_training(tmp_path):
+    argv = ["reproduce", "--out", str(tmp_path), "--only", "table5.2"]
+    assert main([*argv, "--reuse", f"table5.2={TABLE52}"]) == 0
+    result = json.loads((tmp_path / "table5.2" / "result.json").read_text())
+    study = json.loads(open(f"{TABLE52}/soft_limit.json").read())
+    assert result["reused"]["from"] == TABLE52
+    assert result["device"] == study["device"]  # the measurement's device
+    for k, v in study["per_k"].items():
+        assert f"K={k}: {v['mean']:.2f}" in result["value"]
+    for name in result["files"]:
+        assert (tmp_path / "table5.2" / name).exists(), name
+
+
+def _study_copy(tmp_path):
+    copy = tmp_path / "study"
+    copy.mkdir()
+    for name in ("soft_limit.json", "config.json", "metrics.jsonl"):
+        (copy / name).write_text(open(f"{TABLE52}/{name}").read())
+    return copy
+
+
+def _edit_json(path, edit):
+    doc = json.loads(path.read_text())
+    edit(doc)
+    path.write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize(
+    "change, named",
+    [
+        (lambda d: _edit_json(d / "config.json", lambda c: c["learner"].update(tau=0.01)), "tau"),
+        (lambda d: _edit_json(d / "config.json", lambda c: c["train"].update(seeds=2)), "seeds"),
+        (
+            lambda d: _edit_json(
+                d / "soft_limit.json", lambda s: s.update(command=s["command"] + " --episodes 8")
+            ),
+            "--episodes",
+        ),
+        (
+            lambda d: (d / "metrics.jsonl").write_text(
+                "".join(open(f"{TABLE52}/metrics.jsonl").readlines()[:5])
+            ),
+            "stopped at step",
+        ),
+        (lambda d: (d / "config.json").unlink(), "no config.json"),
+    ],
+)
+def test_reuse_refuses_a_table52_study_unlike_the_item(tmp_path, capsys, change, named):
+    """Any training setting, the measurement's settings, an unfinished training: refused by
+    name before anything runs; the unchanged copy is accepted."""
+    study = _study_copy(tmp_path)
+    assert reproduce.check_table52_reuse(str(study), reproduce.BUDGETS["full"]) is None
+    change(study)
+    argv = ["reproduce", "--out", str(tmp_path / "out"), "--only", "table5.2"]
+    with pytest.raises(SystemExit):
+        main([*argv, "--reuse", f"table5.2={study}"])
+    assert named in capsys.readouterr().err
+    assert not (tmp_path / "out" / "table5.2").exists()
