@@ -95,13 +95,13 @@ def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str
     ]
 
 
-def outcomes(trainer, actor, sweep, box_mass, key, noise: float):
-    """Per-episode outcome of one run's policy on given masses.
+def episode_trace(trainer, actor, sweep, box_mass, key, noise: float, tank_fields=()) -> dict:
+    """The per-step trace of one run's inference episodes on given masses.
 
     ``box_mass``: ``(episodes, 2)`` kg (the ``+pi/4`` box, then the ``-pi/4`` one); ``key``
-    one PRNG key (episode starts and action noise). Returns ``(success, positive)``, each
-    ``(episodes,)`` bool: reached the target before the tank emptied, and did so with
-    ``q > 0``.
+    one PRNG key (episode starts and action noise). Returns ``(steps, episodes)`` arrays: the
+    success rule's metrics, ``tank/depleted``, and the :class:`nebjax.tank.TankState` fields
+    named in ``tank_fields`` (``tank/<field>``). The study's own episodes are these.
     """
     import jax
     import jax.numpy as jnp
@@ -118,13 +118,23 @@ def outcomes(trainer, actor, sweep, box_mass, key, noise: float):
         action = trainer.ddpg.act(actor, state.obs)
         action = jnp.clip(action + noise * jax.random.normal(k, action.shape), -1.0, 1.0)
         nstate = jax.vmap(env.step)(state, action)
+        tank = nstate.info["tank"]
         rec = {m: nstate.metrics[m] for m in rule.metrics}
-        rec["tank/depleted"] = nstate.info["tank"].depleted
+        rec["tank/depleted"] = tank.depleted
+        rec.update({f"tank/{name}": getattr(tank, name) for name in tank_fields})
         return nstate, rec
 
     keys = jax.random.split(k_noise, trainer.episode_length)
-    _, trace = jax.lax.scan(body, state, keys)
-    r = rule(trace)
+    return jax.lax.scan(body, state, keys)[1]
+
+
+def outcomes(trainer, actor, sweep, box_mass, key, noise: float):
+    """Per-episode outcome of one run's policy on given masses (:func:`episode_trace`'s arguments).
+
+    Returns ``(success, positive)``, each ``(episodes,)`` bool: reached the target before the
+    tank emptied, and did so with ``q > 0``.
+    """
+    r = trainer.success_rule(episode_trace(trainer, actor, sweep, box_mass, key, noise))
     return r["success_rate"], r["positive_side_rate"]
 
 

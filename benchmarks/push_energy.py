@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from benchmarks.affordance import LIGHT, load
+from benchmarks.affordance import LIGHT, episode_trace, load
 
 
 def budget(trainer, actor, sweep, box_mass, key, noise: float) -> dict:
@@ -41,33 +41,12 @@ def budget(trainer, actor, sweep, box_mass, key, noise: float) -> dict:
     ``(episodes,)`` arrays: ``success``, ``positive`` (success with ``q > 0``), ``depleted``
     (emptied before the end), ``lowest_level``, ``energy_out``, ``energy_in``.
     """
-    import jax
     import jax.numpy as jnp
 
-    env = trainer.envs_for(sweep)[1]  # inference: a decoupled arm keeps simulating
-    task = env.unwrapped
-    rule = trainer.success_rule
-    n = box_mass.shape[0]
-    k_reset, k_noise = jax.random.split(key)
-    state = jax.vmap(env.reset)(jax.random.split(k_reset, n))
-    state = jax.vmap(task.with_box_mass)(state, box_mass)
-
-    def body(state, k):
-        action = trainer.ddpg.act(actor, state.obs)
-        action = jnp.clip(action + noise * jax.random.normal(k, action.shape), -1.0, 1.0)
-        nstate = jax.vmap(env.step)(state, action)
-        tank = nstate.info["tank"]
-        rec = {m: nstate.metrics[m] for m in rule.metrics}
-        rec["tank/depleted"] = tank.depleted
-        rec["energy"] = tank.energy
-        rec["energy_out"] = tank.total_energy_out
-        rec["energy_in"] = tank.total_energy_in
-        return nstate, rec
-
-    keys = jax.random.split(k_noise, trainer.episode_length)
-    _, trace = jax.lax.scan(body, state, keys)
-    r = rule(trace)
-    steps = trace["energy"].shape[0]
+    fields = ("energy", "total_energy_out", "total_energy_in")
+    trace = episode_trace(trainer, actor, sweep, box_mass, key, noise, fields)
+    r = trainer.success_rule(trace)
+    steps = trace["tank/energy"].shape[0]
     end = r["steps_to_target"] - 1  # the successful step, or the last one
     upto = jnp.arange(steps)[:, None] <= end[None]
     at_end = lambda x: jnp.take_along_axis(x, end[None], axis=0)[0]  # noqa: E731
@@ -75,9 +54,9 @@ def budget(trainer, actor, sweep, box_mass, key, noise: float) -> dict:
         "success": r["success_rate"],
         "positive": r["positive_side_rate"],
         "depleted": jnp.any(trace["tank/depleted"] & upto, axis=0),
-        "lowest_level": jnp.min(jnp.where(upto, trace["energy"], jnp.inf), axis=0),
-        "energy_out": at_end(trace["energy_out"]),
-        "energy_in": at_end(trace["energy_in"]),
+        "lowest_level": jnp.min(jnp.where(upto, trace["tank/energy"], jnp.inf), axis=0),
+        "energy_out": at_end(trace["tank/total_energy_out"]),
+        "energy_in": at_end(trace["tank/total_energy_in"]),
     }
 
 
