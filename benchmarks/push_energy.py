@@ -127,6 +127,8 @@ def main(argv=None) -> int:
         sides = [r["preferred_side"] for r in json.load(open(path))["runs"]]
     if not all(s in (-1, 0, 1) for s in sides):
         p.error(f"--sides must be +1, -1 or 0 (no side: skipped), got {sides}")
+    if not any(sides):
+        p.error("--sides: no run has a preferred side (all 0), so there is nothing to play")
 
     import jax
 

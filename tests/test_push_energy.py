@@ -19,6 +19,7 @@ STUDY = "benchmarks/results/table5.2-fast-h100"  # a committed study (12 runs, b
         (["--episodes", "0"], "--episodes"),
         (["--noise", "-1"], "--noise"),
         (["--sides", "1,2"], "--sides"),
+        (["--sides", "0,0"], "--sides"),
     ],
 )
 def test_bad_flags_are_named_before_anything_runs(tmp_path, capsys, flags, named):
