@@ -593,7 +593,7 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
     import shlex
 
     from benchmarks import affordance
-    from train import cli
+    from train.flags import build_configs, resolve_train_flags
 
     for name in ("soft_limit.json", "config.json", "metrics.jsonl"):
         if not os.path.isfile(os.path.join(folder, name)):
@@ -601,9 +601,9 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
     saved = read_config(folder)
     cmd = affordance.train_args("unused", budget["table5.2"])[1:]
     at = cmd.index("--out")  # the run's folder and --overwrite: not settings
-    flags = cmd[:at] + cmd[at + 3 :]
-    train, learner, tank, env, _ = cli.resolve_train_flags(flags, None, "accelerator")
-    tc, lc = cli.build_configs(train, learner, tank, env)
+    argv = cmd[:at] + cmd[at + 3 :]
+    train, learner, tank, env, _ = resolve_train_flags(argv, None, "accelerator")
+    tc, lc = build_configs(train, learner, tank, env)
     want = {
         "train": {k: v for k, v in dataclasses.asdict(tc).items() if k != "max_seconds"},
         "learner": json.loads(json.dumps(dataclasses.asdict(lc))),  # tuples as lists

@@ -1,7 +1,7 @@
 """The ``nebjax`` command line: ``train``, ``eval``, ``envs``, ``bench``, ``reproduce``.
 
-Flags parse straight into the config dataclasses: ``--num_envs`` etc. into
-:class:`train.loop.TrainConfig`, ``--learner.X`` into :class:`train.ddpg.LearnerConfig`,
+Flags parse straight into the config dataclasses (:mod:`train.flags`): ``--num_envs`` etc.
+into :class:`train.loop.TrainConfig`, ``--learner.X`` into :class:`train.ddpg.LearnerConfig`,
 ``--tank.X`` into the env's :class:`nebjax.TankConfig` (aliases ``k``, ``m``, ``emax``) and
 ``--env.X`` into the task's settings. Everything is validated before anything compiles.
 """
@@ -19,21 +19,26 @@ import re
 import shutil
 import sys
 import time
-import typing
 
 import numpy as np
 
 import envs
-from envs.registry import TANK_ALIASES, resolve_tank
+from envs.registry import TANK_ALIASES
 from nebjax.tank import TankConfig
 from train import PROCESS_START
 from train.ddpg import LearnerConfig
+from train.flags import (
+    TANK_NOT_FLAGS,
+    build_configs,
+    flag_pairs,
+    learner_tuples,
+    resolve_train_flags,
+)
 from train.loop import TrainConfig
 from train.recipes import (
     CPU_RECIPES,
     RECIPE_FORMS,
     default_recipe_device,
-    fit_intervals,
     recipe,
 )
 from train.result import SolveTracker, read_rows
@@ -53,118 +58,6 @@ RUN_OUTPUTS = (
     "eval_rollout.png",
     "eval_obstacles_rollout.png",
 )
-# Tank fields that are not flags (a function, not a value).
-_TANK_NOT_FLAGS = ("feeding",)
-
-
-def _parse_value(text: str, kind: type, flag: str):
-    try:
-        if kind is bool:
-            if text.lower() in ("1", "true", "yes"):
-                return True
-            if text.lower() in ("0", "false", "no"):
-                return False
-            raise ValueError(text)
-        if kind is int:
-            return int(float(text)) if float(text).is_integer() else int(text)
-        if kind is float:
-            return float(text)
-        if typing.get_origin(kind) is tuple:
-            return tuple(int(x) for x in text.split(","))
-        return text
-    except ValueError:
-        raise SystemExit(
-            f"nebjax: error: {flag}: cannot parse {text!r} as {getattr(kind, '__name__', kind)}"
-        ) from None
-
-
-def _field_types(cls) -> dict[str, type]:
-    hints = typing.get_type_hints(cls)
-    out = {}
-    for f in dataclasses.fields(cls):
-        t = hints[f.name]
-        if typing.get_origin(t) is typing.Union or type(t).__name__ == "UnionType":
-            t = float  # numeric tank leaves: float | jax.Array
-        if typing.get_origin(t) is typing.Literal:
-            t = str
-        out[f.name] = t
-    return out
-
-
-def parse_overrides(pairs: list[tuple[str, str]], env_name: str) -> tuple[dict, dict, dict, dict]:
-    """Split ``(--flag, value)`` pairs into train, learner, tank and env overrides."""
-    train_types = _field_types(TrainConfig)
-    learner_types = _field_types(LearnerConfig)
-    tank_types = _field_types(TankConfig)
-    spec = envs.spec(env_name)
-    env_types = _field_types(spec.task_config)
-    train, learner, tank, env = {}, {}, {}, {}
-    # Dotted groups that map one to one onto a config's fields: (values, types, label).
-    groups = {
-        "learner": (learner, learner_types, "learner"),
-        "env": (env, env_types, env_name),
-    }
-    for flag, value in pairs:
-        name = flag[2:].replace("-", "_")
-        group, _, key = name.partition(".")
-        if key and group in groups:
-            values, types, label = groups[group]
-            if key not in types:
-                raise SystemExit(
-                    f"nebjax: error: unknown flag {flag}; {label} flags: {sorted(types)}"
-                )
-            values[key] = _parse_value(value, types[key], flag)
-        elif name.startswith("tank."):
-            key = TANK_ALIASES.get(name.split(".", 1)[1], name.split(".", 1)[1])
-            if key not in tank_types or key in _TANK_NOT_FLAGS:
-                known = sorted(k for k in tank_types if k not in _TANK_NOT_FLAGS)
-                known += sorted(TANK_ALIASES)
-                raise SystemExit(f"nebjax: error: unknown flag {flag}; tank flags: {known}")
-            tank[key] = _parse_value(value, tank_types[key], flag)
-        elif name in train_types:
-            train[name] = _parse_value(value, train_types[name], flag)
-        else:
-            raise SystemExit(
-                f"nebjax: error: unknown flag {flag}; run flags: {sorted(train_types)}, plus "
-                "--learner.*, --tank.*, --env.*, --out, --resume, --devices"
-            )
-    return train, learner, tank, env
-
-
-def _pairs(rest: list[str]) -> list[tuple[str, str]]:
-    pairs, i = [], 0
-    while i < len(rest):
-        arg = rest[i]
-        if not arg.startswith("--"):
-            raise SystemExit(f"nebjax: error: unexpected argument {arg!r}")
-        if "=" in arg:
-            flag, value = arg.split("=", 1)
-            i += 1
-        else:
-            if i + 1 >= len(rest):
-                raise SystemExit(f"nebjax: error: {arg} needs a value")
-            flag, value = arg, rest[i + 1]
-            i += 2
-        pairs.append((flag, value))
-    return pairs
-
-
-def build_configs(train: dict, learner: dict, tank: dict, env: dict):
-    """Validated configs (ValueError -> a message naming the flag, before any compile)."""
-    try:
-        tc = TrainConfig(**train)
-        lc = LearnerConfig(**learner)
-        spec = envs.spec(tc.env)
-        base = resolve_tank(spec.tank, tank).validate()
-        for value in tc.sweep_values:
-            if tc.sweep_group == "learner":
-                dataclasses.replace(lc, **{tc.sweep_field: value})
-            else:
-                dataclasses.replace(base, **{tc.sweep_field: value}).validate()
-        spec.task_config(**env)
-    except (ValueError, TypeError) as e:
-        raise SystemExit(f"nebjax: error: {e}") from None
-    return tc, lc
 
 
 def _write_metrics(run_dir: str, rows: list[dict]) -> None:
@@ -226,7 +119,7 @@ def _help_group(title: str, prefix: str, cls, defaults: dict, marks: dict | None
     docs = _attribute_docs(cls)
     lines = [f"{title}:"]
     for f in dataclasses.fields(cls):
-        if f.name in _TANK_NOT_FLAGS and cls is TankConfig:
+        if f.name in TANK_NOT_FLAGS and cls is TankConfig:
             continue
         value = defaults.get(f.name)
         shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
@@ -332,7 +225,7 @@ def _check_resume_flags(saved: dict, train: dict, learner: dict, tank: dict, env
         f"--{k}" for k, v in train.items() if k not in RESUMABLE and saved["train"].get(k) != v
     ]
     for group, given in (("learner", learner), ("tank", tank), ("env", env)):
-        old = _tuples(saved[group])
+        old = learner_tuples(saved[group])
         changed += [
             f"--{group}.{k}" for k, v in given.items() if old.get(k, v) != v or k not in old
         ]
@@ -373,44 +266,10 @@ def _load_config(run_dir: str, flag: str) -> dict:
         return json.load(f)
 
 
-def _tuples(learner: dict) -> dict:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in learner.items()}
-
-
 def _atomic_json(path: str, value) -> None:
     with open(path + ".tmp", "w") as f:
         json.dump(value, f, indent=2, default=str)
     os.replace(path + ".tmp", path)
-
-
-def resolve_train_flags(
-    rest: list[str], saved: dict | None, device: str = "accelerator"
-) -> tuple[dict, ...]:
-    """The run's train, learner, tank and env settings: recipe for ``device`` (or the resumed
-    run's config) under the user's flags, intervals fitted to the run. Returns them and the
-    fit's notes."""
-    pairs = _pairs(rest)
-    given = dict((f[2:].replace("-", "_"), v) for f, v in pairs)
-    env_name = given.get("env", saved["train"]["env"] if saved else "reacher2d")
-    try:
-        envs.spec(env_name)
-    except ValueError as e:
-        raise SystemExit(f"nebjax: error: --env: {e}") from None
-    train, learner, tank, env = parse_overrides(pairs, env_name)
-    if saved:
-        explicit = set(saved["train"]) | set(train)
-        train = {**saved["train"], **train}
-        learner = {**saved["learner"], **learner}
-        tank = {**saved["tank"], **tank}
-        env = {**saved["env"], **env}
-    else:
-        r = recipe(env_name, device)
-        explicit = set(train)
-        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
-        train = {**defaults, **r["train"], **train, "env": env_name}
-        learner = {**r["learner"], **learner}
-    train, notes = fit_intervals(train, explicit)
-    return train, _tuples(learner), tank, env, notes
 
 
 def _recipe_device(choice: str) -> str:
@@ -522,7 +381,7 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
         )
     saved = _load_config(args.resume, "--resume ") if args.resume else None
     if args.help:
-        env_name = dict(_pairs(rest)).get("--env", saved["train"]["env"] if saved else None)
+        env_name = dict(flag_pairs(rest)).get("--env", saved["train"]["env"] if saved else None)
         try:
             text = train_help(env_name or "reacher2d", _recipe_device(args.recipe))
         except ValueError as e:
@@ -720,7 +579,7 @@ def cmd_eval(args: argparse.Namespace, rest: list[str]) -> int:
     if args.obstacles:
         env["num_obstacles"] = args.obstacles
     train = {**saved["train"], "eval_envs": args.episodes}
-    tc, lc = build_configs(train, _tuples(saved["learner"]), saved["tank"], env)
+    tc, lc = build_configs(train, learner_tuples(saved["learner"]), saved["tank"], env)
     seeds = tc.runs  # every vmapped run: seeds x swept values
     if not 0 <= args.plot_seed < seeds:
         raise SystemExit(f"nebjax: error: --plot_seed {args.plot_seed}: the run has {seeds} runs")
