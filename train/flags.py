@@ -25,6 +25,8 @@ TANK_NOT_FLAGS = ("feeding",)
 
 
 def parse_value(text: str, kind: type, flag: str):
+    """``text`` as a ``kind`` (bool, int, float, a tuple of ints, or str); a value that does
+    not parse exits with a message naming ``flag``."""
     try:
         if kind is bool:
             if text.lower() in ("1", "true", "yes"):
@@ -46,6 +48,7 @@ def parse_value(text: str, kind: type, flag: str):
 
 
 def field_types(cls) -> dict[str, type]:
+    """Each field of the dataclass ``cls`` and the type its flag parses to."""
     hints = typing.get_type_hints(cls)
     out = {}
     for f in dataclasses.fields(cls):
@@ -99,6 +102,7 @@ def parse_overrides(pairs: list[tuple[str, str]], env_name: str) -> tuple[dict, 
 
 
 def flag_pairs(rest: list[str]) -> list[tuple[str, str]]:
+    """``--flag value`` and ``--flag=value`` arguments as ``(flag, value)`` pairs."""
     pairs, i = [], 0
     while i < len(rest):
         arg = rest[i]
@@ -135,6 +139,7 @@ def build_configs(train: dict, learner: dict, tank: dict, env: dict):
 
 
 def learner_tuples(learner: dict) -> dict:
+    """Learner settings read from JSON, their lists (layer sizes) as tuples again."""
     return {k: tuple(v) if isinstance(v, list) else v for k, v in learner.items()}
 
 
