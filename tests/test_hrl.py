@@ -143,7 +143,7 @@ def test_reward_fields_are_validated():
 
 
 def test_cli_parses_the_reward_flags():
-    from train.cli import parse_overrides
+    from train.flags import parse_overrides
 
     pairs = [("--tank.reward", "hrl"), ("--tank.hrl_n", "2"), ("--tank.hrl_setpoint", "e0")]
     _, _, tank, _ = parse_overrides(pairs, "reacher2d")

@@ -244,7 +244,7 @@ def test_lookahead_refuses_actuators_that_pull_at_zero_control():
 
 
 def test_cli_parses_the_passivity_flag():
-    from train.cli import parse_overrides
+    from train.flags import parse_overrides
 
     _, _, tank, _ = parse_overrides([("--tank.passivity", "lookahead")], "reacher2d")
     assert tank == {"passivity": "lookahead"}
