@@ -58,6 +58,7 @@ import numpy as np
 from brax.envs.base import State
 from mujoco import mjx
 
+from envs import physics as envs_physics
 from envs.base import MjxEnv, load_asset
 
 OBSERVATION_NAMES = (
@@ -85,6 +86,13 @@ TANK_OBSERVATION_NAMES = ("E/Emax", "E_prev/Emax", "E_in", "E_in_prev", "E_out",
 BOX_NAMES = ("box_pos", "box_neg")
 
 
+# Physics presets (``physics=``; envs.physics): "default" is the MJCF's own <option>,
+# "exact" MuJoCo's default solver settings, the parity reference.
+PHYSICS = {
+    "default": "",
+    "exact": envs_physics.EXACT,
+}
+
 @dataclasses.dataclass(frozen=True)
 class Arm1DConfig:
     """Static settings of the pushing task (defaults: thesis Ch. 5, facts file).
@@ -102,6 +110,8 @@ class Arm1DConfig:
       friction_cone: MuJoCo friction cone, "elliptic" (isotropic Coulomb friction, the
         default) or "pyramidal" (MuJoCo's own default, weaker against diagonal pushes); see
         the module docstring.
+      physics: integrator and solver options: a preset of :data:`PHYSICS` or
+        ``KEY=VALUE,...`` (:mod:`envs.physics`).
     """
 
     n_substeps: int = 5
@@ -113,8 +123,13 @@ class Arm1DConfig:
     success_distance: float = 0.01
     distance_weight: float = 0.2
     friction_cone: Literal["elliptic", "pyramidal"] = "elliptic"
+    physics: str = "default"
 
     def __post_init__(self):
+        try:
+            envs_physics.resolve(self.physics, PHYSICS)
+        except ValueError as e:
+            raise ValueError(f"arm1d_push: {e}") from None
         if self.n_substeps < 1:
             raise ValueError(f"arm1d_push: n_substeps must be >= 1, got {self.n_substeps}")
         if not self.box_mass_min > 0:
@@ -171,7 +186,7 @@ class Arm1D(MjxEnv):
             xml = _set_attribute(xml, f'body name="{name}"', "pos", pos)
         xml = _set_attribute(xml, "option", "cone", config.friction_cone)
         self.xml = xml
-        super().__init__(xml, config.n_substeps)
+        super().__init__(xml, config.n_substeps, envs_physics.resolve(config.physics, PHYSICS))
         m = self.mj_model
         self.box_bodies = np.array([m.body(n).id for n in BOX_NAMES])
         self.box_geoms = np.array([m.geom(n).id for n in BOX_NAMES])

@@ -16,6 +16,8 @@ import mujoco
 from brax.envs.base import Env, State
 from mujoco import mjx
 
+from envs import physics as envs_physics
+
 
 def load_asset(name: str) -> str:
     """The text of an MJCF file shipped in ``envs/assets``."""
@@ -35,10 +37,12 @@ class MjxEnv(Env):
 
     matmul_precision: str | None = "float32"
 
-    def __init__(self, xml: str, n_substeps: int):
+    def __init__(self, xml: str, n_substeps: int, physics: dict | None = None):
         if n_substeps < 1:
             raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
+        # Integrator and solver options over the MJCF's <option> (envs.physics).
+        envs_physics.apply(self.mj_model, physics or {})
         self.mjx_model = mjx.put_model(self.mj_model)
         self.n_substeps = int(n_substeps)
 

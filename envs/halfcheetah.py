@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import State
 
+from envs import physics as envs_physics
 from envs.base import MjxEnv, load_asset
 
 OBSERVATION_NAMES = (
@@ -65,6 +66,13 @@ OBSERVATION_NAMES = (
 OBS_SLOTS = ("energy_fraction", "prev_energy_fraction", "energy_in", "energy_out")
 
 
+# Physics presets (``physics=``; envs.physics): "default" is the MJCF's own <option>,
+# "exact" MuJoCo's default solver settings, the parity reference.
+PHYSICS = {
+    "default": "",
+    "exact": envs_physics.EXACT,
+}
+
 @dataclasses.dataclass(frozen=True)
 class HalfCheetahConfig:
     """Static settings of the HalfCheetah task (defaults: thesis Ch. 6 and gym's v5).
@@ -77,6 +85,8 @@ class HalfCheetahConfig:
       forward_weight: weight of the forward velocity in ``"gym"`` mode.
       ctrl_cost_weight: weight of the squared action in ``"gym"`` mode.
       reset_noise: ``qpos0 + U(-x, x)`` and ``x N(0, 1)`` velocities at reset.
+      physics: integrator and solver options: a preset of :data:`PHYSICS` or
+        ``KEY=VALUE,...`` (:mod:`envs.physics`).
     """
 
     n_substeps: int = 5
@@ -85,8 +95,13 @@ class HalfCheetahConfig:
     forward_weight: float = 1.0
     ctrl_cost_weight: float = 0.1
     reset_noise: float = 0.1
+    physics: str = "default"
 
     def __post_init__(self):
+        try:
+            envs_physics.resolve(self.physics, PHYSICS)
+        except ValueError as e:
+            raise ValueError(f"halfcheetah: {e}") from None
         if self.n_substeps < 1:
             raise ValueError(f"halfcheetah: n_substeps must be >= 1, got {self.n_substeps}")
         if self.reward not in ("survival", "gym"):
@@ -104,7 +119,11 @@ class HalfCheetah(MjxEnv):
     def __init__(self, config: HalfCheetahConfig | None = None, **overrides):
         config = dataclasses.replace(config or HalfCheetahConfig(), **overrides)
         self.config = config
-        super().__init__(load_asset("halfcheetah.xml"), config.n_substeps)
+        super().__init__(
+            load_asset("halfcheetah.xml"),
+            config.n_substeps,
+            envs_physics.resolve(config.physics, PHYSICS),
+        )
 
     def reset(self, rng: jax.Array) -> State:
         c = self.config

@@ -39,7 +39,15 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import State
 
+from envs import physics as envs_physics
 from envs.base import MjxEnv, load_asset
+
+# Physics presets (``physics=``; envs.physics): "default" is the MJCF's own <option>,
+# "exact" MuJoCo's default solver settings, the parity reference.
+PHYSICS = {
+    "default": "",
+    "exact": envs_physics.EXACT,
+}
 
 OBSERVATION_NAMES = (
     "cos_q1",
@@ -80,6 +88,8 @@ class Reacher2DConfig:
       init_qpos_noise: initial joint angles ~ U(-x, x) rad.
       init_qvel_noise: initial joint velocities ~ U(-x, x) rad/s.
       num_obstacles: fixed boxes placed per episode clear of the arm (ISP demo, Fig. 4.9).
+      physics: integrator and solver options: a preset of :data:`PHYSICS` or
+        ``KEY=VALUE,...`` (:mod:`envs.physics`).
     """
 
     n_substeps: int = 2
@@ -91,6 +101,7 @@ class Reacher2DConfig:
     init_qpos_noise: float = 0.1
     init_qvel_noise: float = 0.005
     num_obstacles: int = 0
+    physics: str = "default"
 
     def __post_init__(self):
         for name in ("target_radius", "success_distance", "distance_weight"):
@@ -101,6 +112,10 @@ class Reacher2DConfig:
                 raise ValueError(f"reacher2d: {name} must be >= 0, got {getattr(self, name)}")
         if self.n_substeps < 1:
             raise ValueError(f"reacher2d: n_substeps must be >= 1, got {self.n_substeps}")
+        try:
+            envs_physics.resolve(self.physics, PHYSICS)
+        except ValueError as e:
+            raise ValueError(f"reacher2d: {e}") from None
         if not 0 <= self.num_obstacles <= 16:
             raise ValueError(
                 f"reacher2d: num_obstacles must be in [0, 16], got {self.num_obstacles}"
@@ -115,7 +130,11 @@ class Reacher2D(MjxEnv):
         self.config = config
         xml = load_asset("reacher2d.xml")
         obstacles = "".join(_OBSTACLE.format(i=i, y=10.0 + i) for i in range(config.num_obstacles))
-        super().__init__(xml.replace("<!--OBSTACLES-->", obstacles), config.n_substeps)
+        super().__init__(
+            xml.replace("<!--OBSTACLES-->", obstacles),
+            config.n_substeps,
+            envs_physics.resolve(config.physics, PHYSICS),
+        )
         self._ee_geom = self.mj_model.geom("fingertip").id
         if config.num_obstacles:
             self._obstacle_clearance = self._clearance_distance()
