@@ -28,6 +28,23 @@ for part in $parts; do
         --repeats 2 --out "$out/physics.json"
       timeout 80 $py -m benchmarks.physics --env halfcheetah --no_parity --num_envs 1024 \
         --repeats 2 --out "$out/physics.json" ;;
+    physics2)  # the presets with the one-forward RK4 (envs.base.rk4_step)
+      timeout 120 $py -m benchmarks.physics --env reacher2d --no_parity --num_envs 1024,4096 \
+        --repeats 2 --grid default fast mjcf "iterations=6,ls_iterations=4" \
+        --label rk4-rolled --out "$out/physics.json" ;;
+    learn)  # iterations to solve per learner setting, SEEDS seeds in one program each
+      seeds=${SEEDS:-3}
+      while read -r name flags; do
+        [ -z "$name" ] && continue
+        timeout $((${LEARN_SECONDS:-110} + 30)) $py -m train.cli train --env reacher2d --seeds "$seeds" \
+          --stop_when_solved true --max_seconds "${LEARN_SECONDS:-110}" --compile_cache off \
+          --checkpoint_every 0 --quiet --out "/tmp/learn-$name" $flags > "/tmp/learn-$name.log" 2>&1
+        tail -2 "/tmp/learn-$name.log"
+        cp "/tmp/learn-$name/metrics.jsonl" "$out/learn-$name.jsonl"
+      done <<< "${LEARN_GRID:-recipe
+u4b16k --learner.updates_per_step 4 --learner.batch_size 16384
+e4096 --num_envs 4096 --eval_every 2048000 --log_every 409600 --learner.buffer_capacity 4096000
+u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
     *) echo "unknown part $part" >&2 ;;
   esac
 done

@@ -13,10 +13,87 @@ from importlib import resources
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
+from mujoco.mjx._src import forward as mjx_forward
+from mujoco.mjx._src import scan as mjx_scan
 
 from envs import physics as envs_physics
+
+# RK4's four stages: the fraction of the step each stage's state is advanced by from the
+# step's start (the previous stage's derivative times it), and the stage's weight.
+_RK4_ADVANCE = np.array([0.0, 0.5, 0.5, 1.0])
+_RK4_WEIGHT = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
+
+def rk4_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """One RK4 step, MuJoCo's ``mj_RungeKutta`` (as ``mjx.step`` computes it), with the four
+    stages' ``mjx.forward`` traced once, as the body of a four-step ``lax.scan``.
+
+    ``mjx.step`` calls ``forward`` for the first stage and unrolls the other three, so its
+    graph holds four copies of the forward pass (collision, constraints, the solver's loops);
+    here it holds one, which compiles in about a quarter of the time. Stage ``i`` evaluates
+    the dynamics at the step's start advanced by ``_RK4_ADVANCE[i]`` of a step with the
+    previous stage's velocity and acceleration (the first stage at the start itself); the
+    step then advances with the weighted sums of the stages' velocities, accelerations and
+    activation rates. The solver of each stage is warm-started from ``data.qacc_warmstart``,
+    and the step leaves the last stage's acceleration there, as MuJoCo does.
+    """
+    dt = model.opt.timestep
+    d0 = data
+
+    def stage(carry, x):
+        qvel_sum, qacc_sum, act_dot_sum, kqvel, kqacc, kact_dot, d = carry
+        advance, weight = x[0], x[1]
+        qpos = mjx_scan.flat(
+            model,
+            lambda *a: mjx_forward._integrate_pos(*a, dt=dt),
+            "jqv",
+            "q",
+            model.jnt_type,
+            d0.qpos,
+            advance * kqvel,
+        )
+        # The first stage is the step's start exactly (no rounding of a zero advance).
+        qpos = jnp.where(advance > 0, qpos, d0.qpos)
+        kqvel = d0.qvel + advance * kqacc * dt
+        act = d0.act + advance * kact_dot * dt
+        d = mjx_forward.forward(
+            model, d.replace(qpos=qpos, qvel=kqvel, act=act, time=d0.time + advance * dt)
+        )
+        carry = (
+            qvel_sum + weight * kqvel,
+            qacc_sum + weight * d.qacc,
+            act_dot_sum + weight * d.act_dot,
+            kqvel,
+            d.qacc,
+            d.act_dot,
+            d,
+        )
+        return carry, None
+
+    zeros = lambda x: jnp.zeros_like(x)
+    init = (
+        zeros(d0.qvel),
+        zeros(d0.qacc),
+        zeros(d0.act_dot),
+        d0.qvel,
+        zeros(d0.qacc),
+        zeros(d0.act_dot),
+        d0,
+    )
+    stages = jnp.asarray(np.stack([_RK4_ADVANCE, _RK4_WEIGHT], 1), d0.qpos.dtype)
+    (qvel, qacc, act_dot, *_, d1), _ = jax.lax.scan(stage, init, stages)
+    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
+    return mjx_forward._advance(model, d, act_dot, qacc, qvel)
+
+
+def physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """``mjx.step``, with RK4 as :func:`rk4_step` (the same step, a quarter of the graph)."""
+    if model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        return rk4_step(model, data)
+    return mjx.step(model, data)
 
 
 def load_asset(name: str) -> str:
@@ -63,9 +140,10 @@ class MjxEnv(Env):
             return mjx.forward(model, data)
 
     def substeps(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
-        """``n_substeps`` calls of ``mjx.step`` on ``model``, at the physics' precision."""
+        """``n_substeps`` physics steps (:func:`physics_step`) on ``model``, at the physics'
+        precision."""
         with self.physics_precision():
-            return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(model, d), data)
+            return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: physics_step(model, d), data)
 
     def pipeline_init(self, qpos: jax.Array, qvel: jax.Array, **fields) -> mjx.Data:
         """``mjx.Data`` at the given state, with positions-dependent quantities computed."""

@@ -42,10 +42,16 @@ from brax.envs.base import State
 from envs import physics as envs_physics
 from envs.base import MjxEnv, load_asset
 
-# Physics presets (``physics=``; envs.physics): "default" is the MJCF's own <option>,
-# "exact" MuJoCo's default solver settings, the parity reference.
+# Physics presets (``physics=``; envs.physics), measured in benchmarks/results/physics-*:
+# "default" is the fastest solver setting found within the parity budget (largest joint-angle
+# error at most 1e-3 rad over 50 random control steps against MuJoCo C in float64 with
+# "exact", MuJoCo's default solver settings); "mjcf" the MJCF's own <option> (16 iterations
+# of 16 line-search steps); "fast" two iterations of four, beyond the budget, for training
+# only: its actors are judged on "default" (TrainConfig.eval_physics).
 PHYSICS = {
-    "default": "",
+    "default": "iterations=5,ls_iterations=4",
+    "mjcf": "",
+    "fast": "iterations=2,ls_iterations=4",
     "exact": envs_physics.EXACT,
 }
 

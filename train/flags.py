@@ -133,6 +133,11 @@ def build_configs(train: dict, learner: dict, tank: dict, env: dict):
             else:
                 dataclasses.replace(base, **{tc.sweep_field: value}).validate()
         spec.task_config(**env)
+        if tc.eval_physics:
+            try:
+                spec.task_config(**{**env, "physics": tc.eval_physics})
+            except ValueError as e:
+                raise ValueError(f"--eval_physics: {e}") from None
     except (ValueError, TypeError) as e:
         raise SystemExit(f"nebjax: error: {e}") from None
     return tc, lc
@@ -169,5 +174,6 @@ def resolve_train_flags(
         defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
         train = {**defaults, **r["train"], **train, "env": env_name}
         learner = {**r["learner"], **learner}
+        env = {**r["env"], **env}
     train, notes = fit_intervals(train, explicit)
     return train, learner_tuples(learner), tank, env, notes

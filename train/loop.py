@@ -67,6 +67,9 @@ class TrainConfig:
       teacher: a run directory of the same env whose frozen critic is the tank's potential
         (teacher-critic feeding, Sec. 7.4); empty: the task's potential.
       teacher_run: which run (seed) of a multi-run teacher to take.
+      eval_physics: the physics evaluation runs on (a preset of the task such as
+        ``default``, or ``KEY=VALUE,...`` options; :mod:`envs.physics`); empty: the training
+        env's. A run trained on a faster preset is judged on the budgeted physics this way.
       deterministic: make XLA choose only deterministic GPU kernels
         (``--xla_gpu_deterministic_ops``), so that a GPU run repeats bit for bit; the CPU
         is deterministic anyway. Takes effect only before JAX starts its backend (the
@@ -90,6 +93,7 @@ class TrainConfig:
     sweep: str = ""
     teacher: str = ""
     teacher_run: int = 0
+    eval_physics: str = ""
     deterministic: bool = False
 
     def __post_init__(self):
@@ -269,8 +273,11 @@ class Trainer:
         self.env, self.neb_env, self.episode_length = make_env(config, tank, **overrides)
         # The task says how evaluation treats an empty tank (decouple and go on, by default).
         on_depletion = envs.spec(config.env).eval_on_depletion
+        eval_overrides = dict(overrides)
+        if config.eval_physics:
+            eval_overrides["physics"] = config.eval_physics
         self.eval_env = envs.make(
-            config.env, tank=tank, mode="inference", on_depletion=on_depletion, **overrides
+            config.env, tank=tank, mode="inference", on_depletion=on_depletion, **eval_overrides
         )
         for value in config.sweep_values:  # concrete checks; the traced copies skip them
             if config.sweep_group == "learner":

@@ -15,31 +15,40 @@ from __future__ import annotations
 
 import os
 
-# The reacher's recipe is Table 4.2 with changes measured on an H100
-# (benchmarks/results/reacher2d-train-h100*): at 1024 envs and 16 updates per step, actor lr
-# 1e-3 saturates the tanh actor at +-1 (every episode depletes), 1e-4 learns; rewards are
-# scaled by 0.1 and tau is 0.005. The exploration noise decays from 0.2 to 0.05 over the
-# first 10,000 of the run's 12,000 iterations.
+# The reacher's accelerator recipe: a big-batch DDPG (two gradient steps of 32,768 per
+# iteration of 1024 envs, 256-256 networks with LayerNorm, Adam 1e-3, gamma 0.97, 3-step
+# returns, tau 0.05, rewards x0.1, noise 0.2 -> 0.05 over 1,000 iterations, spread
+# over the envs), trained on the "fast" physics and
+# evaluated on the budgeted "default" physics (docs: the reacher recipe).
 RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
             "num_envs": 1024,
             "total_steps": 12_288_000,
-            "log_every": 204_800,
-            "eval_every": 4_096_000,
+            "log_every": 102_400,
+            "eval_every": 512_000,
             "checkpoint_every": 4_096_000,
+            "eval_physics": "default",
         },
         "learner": {
-            "actor_lr": 1e-4,
-            "batch_size": 512,
-            "updates_per_step": 16,
-            "tau": 0.005,
+            "actor_lr": 1e-3,
+            "critic_lr": 1e-3,
+            "gamma": 0.97,
+            "batch_size": 32_768,
+            "updates_per_step": 2,
+            "actor_hidden": (256, 256),
+            "critic_hidden": (256, 256),
+            "layer_norm": True,
+            "n_step": 3,
+            "tau": 0.05,
             "reward_scale": 0.1,
             "noise_scale": 0.2,
             "noise_final_scale": 0.05,
-            "noise_decay_steps": 10_000,
-            "buffer_capacity": 2_048_000,
+            "noise_decay_steps": 1_000,
+            "noise_spread": 0.5,
+            "buffer_capacity": 1_024_000,
         },
+        "env": {"physics": "fast"},
     },
     # Experiment 2: Table 4.2 with batch 512 (Ch. 5), adapted for many envs as the reacher's
     # was: actor lr 1e-4, tau 0.005, rewards x0.1 (the +-500 end rewards become +-50), noise
@@ -89,7 +98,9 @@ RECIPES: dict[str, dict[str, dict]] = {
 # on one core (``--cpu_cores``).
 CPU_RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
+        "env": {"physics": "mjcf"},
         "train": {
+            "eval_physics": "",
             "num_envs": 32,
             "total_steps": 1_920_000,
             "log_every": 16_000,
@@ -108,6 +119,8 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
             "layer_norm": True,
             "twin_critic": False,
             "n_step": 3,
+            "tau": 0.005,
+            "noise_spread": 0.0,
             "noise_decay_steps": 30_000,
             "buffer_capacity": 1_024_000,
         },
@@ -160,13 +173,14 @@ RECIPE_FORMS = (*RECIPE_DEVICES, "thesis")
 
 
 def recipe(env: str, device: str = "accelerator") -> dict[str, dict]:
-    """The env's recipe, ``{"train": {...}, "learner": {...}}`` (empty dicts if it has none),
+    """The env's recipe, ``{"train": {...}, "learner": {...}, "env": {...}}`` (empty dicts
+    where it has none; ``env`` holds task settings such as the training physics),
     for an ``"accelerator"`` (GPU, TPU), with its ``"cpu"`` values (:data:`CPU_RECIPES`), or
     the ``"thesis"``'s own training (:data:`THESIS_RECIPES`, in place of the recipe)."""
     if device not in RECIPE_FORMS:
         raise ValueError(f"recipe device must be one of {RECIPE_FORMS}, got {device!r}")
     r = (THESIS_RECIPES if device == "thesis" else RECIPES).get(env, {})
-    out = {"train": dict(r.get("train", {})), "learner": dict(r.get("learner", {}))}
+    out = {group: dict(r.get(group, {})) for group in ("train", "learner", "env")}
     if device == "cpu":
         for group, values in CPU_RECIPES.get(env, {}).items():
             out[group].update(values)
