@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import os
 
-# The reacher's accelerator recipe: a big-batch DDPG (two gradient steps of 32,768 per
-# iteration of 1024 envs, 256-256 networks with LayerNorm, Adam 1e-3, gamma 0.97, 3-step
-# returns, tau 0.05, rewards x0.1, noise 0.2 -> 0.05 over 1,000 iterations, spread
-# over the envs), trained on the "fast" physics and
-# evaluated on the budgeted "default" physics (docs: the reacher recipe).
+# The reacher's accelerator recipe: eight gradient steps of 8,192 per iteration of 1024 envs
+# (64 samples per env step), 256-256 networks with LayerNorm, Adam 1e-3, gamma 0.97, 3-step
+# returns, tau 0.05, rewards x0.1, noise 0.2 -> 0.05 over 1,000 iterations and spread over
+# the envs; trained on the "fast" physics and evaluated on the budgeted "default" physics.
+# Measured on one H100 with 3 seeds per setting (benchmarks/results/fast-h100/, docs/fast.md):
+# all three solved within 4.1M steps, where two steps of 32,768 had not passed 43% at 4.6M.
 RECIPES: dict[str, dict[str, dict]] = {
     "reacher2d": {
         "train": {
@@ -34,8 +35,8 @@ RECIPES: dict[str, dict[str, dict]] = {
             "actor_lr": 1e-3,
             "critic_lr": 1e-3,
             "gamma": 0.97,
-            "batch_size": 32_768,
-            "updates_per_step": 2,
+            "batch_size": 8_192,
+            "updates_per_step": 8,
             "actor_hidden": (256, 256),
             "critic_hidden": (256, 256),
             "layer_norm": True,
