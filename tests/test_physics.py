@@ -1,0 +1,164 @@
+"""Physics options (envs.physics), the one-forward RK4, and each task's parity budget."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import envs
+from benchmarks.physics import parity
+from envs import physics
+from envs.base import load_asset, rk4_step
+
+# Each task's parity budget: the largest hinge-joint angle error (rad) of MJX in float32 with
+# the task's default options against MuJoCo C in float64 with MuJoCo's default solver
+# settings, over 50 random control steps from the task's reset.
+PARITY_BUDGET = {"reacher2d": 1e-3, "arm1d_push": 1e-3, "halfcheetah": 5e-2}
+
+
+def test_parse_and_apply():
+    options = physics.parse("integrator=euler, iterations=3,ls_iterations=2,disable=warmstart")
+    assert options == {
+        "integrator": "euler",
+        "iterations": 3,
+        "ls_iterations": 2,
+        "disable": ("warmstart",),
+    }
+    m = mujoco.MjModel.from_xml_string(load_asset("reacher2d.xml"))
+    physics.apply(m, options)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert (m.opt.iterations, m.opt.ls_iterations) == (3, 2)
+    assert m.opt.disableflags == mujoco.mjtDisableBit.mjDSBL_WARMSTART
+    assert physics.describe(m)["disable"] == "warmstart"
+    assert physics.parse("") == {}
+
+
+@pytest.mark.parametrize(
+    "bad, says",
+    [
+        ("iterations=0", "must be >= 1"),
+        ("iterations=two", "an integer"),
+        ("solver=magic", "one of"),
+        ("tolerance=-1", "must be >= 0"),
+        ("disable=gravityx", "unknown flag"),
+        ("speed=9", "KEY=VALUE"),
+        ("turbo", "a preset"),
+    ],
+)
+def test_bad_options_are_named(bad, says):
+    with pytest.raises(ValueError, match=says):
+        envs.make("reacher2d", physics=bad)
+
+
+def test_presets_set_the_model():
+    from envs.reacher2d import PHYSICS
+
+    for name, text in PHYSICS.items():
+        m = envs.make("reacher2d", neb=False, physics=name).mj_model
+        for key, value in physics.parse(text).items():
+            assert physics.describe(m)[key] == value, (name, key)
+    exact = envs.make("reacher2d", neb=False, physics="exact").mj_model
+    assert (exact.opt.iterations, exact.opt.ls_iterations, exact.opt.tolerance) == (100, 50, 1e-8)
+
+
+def test_rk4_step_is_mjx_step():
+    """One traced forward for the four stages computes MuJoCo's RK4 step (float64, where
+    rounding cannot hide a wrong stage), including the warm start it leaves."""
+    script = """
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp
+from mujoco import mjx
+import envs
+from envs.base import rk4_step
+env = envs.make("reacher2d", neb=False)
+m = env.mjx_model
+d = env.reset(jax.random.PRNGKey(0)).pipeline_state
+a = b = d
+f, g = jax.jit(lambda d: mjx.step(m, d)), jax.jit(lambda d: rk4_step(m, d))
+rng = np.random.default_rng(0)
+err = 0.0
+for _ in range(40):
+    c = jnp.asarray(rng.uniform(-1, 1, 2))
+    a, b = f(a.replace(ctrl=c)), g(b.replace(ctrl=c))
+    for x, y in ((a.qpos, b.qpos), (a.qvel, b.qvel), (a.qacc_warmstart, b.qacc_warmstart)):
+        err = max(err, float(jnp.max(jnp.abs(x - y))))
+assert float(jnp.max(jnp.abs(a.qpos - d.qpos))) > 0.1, "the arm did not move"
+print(err)
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
+    ).stdout
+    assert float(out.strip().splitlines()[-1]) < 1e-10
+
+
+def test_rk4_step_float32_matches_mjx_step_closely():
+    env = envs.make("reacher2d", neb=False)
+    m = env.mjx_model
+    d = env.reset(jax.random.PRNGKey(1)).pipeline_state.replace(ctrl=jnp.array([0.9, -0.8]))
+    a = jax.jit(lambda d: mjx.step(m, d))(d)
+    b = jax.jit(lambda d: rk4_step(m, d))(d)
+    np.testing.assert_allclose(b.qpos, a.qpos, atol=1e-6)
+    np.testing.assert_allclose(b.qvel, a.qvel, atol=1e-5)
+    assert not np.allclose(a.qpos, d.qpos)
+
+
+def test_reacher_default_is_within_its_parity_budget():
+    result = parity("reacher2d", "default", episodes=16, steps=50)
+    assert result["max_hinge_error"] <= PARITY_BUDGET["reacher2d"], result
+
+
+@pytest.mark.integration
+def test_reacher_fast_preset_is_outside_the_budget():
+    """The "fast" preset is beyond the budget, so runs trained on it are judged on
+    "default" (its documented deviation is measured, not assumed)."""
+    result = parity("reacher2d", "fast", episodes=16, steps=50)
+    assert result["max_hinge_error"] > PARITY_BUDGET["reacher2d"], result
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("env_name", ["arm1d_push", "halfcheetah"])
+def test_task_default_is_within_its_parity_budget(env_name):
+    result = parity(env_name, "default", episodes=8, steps=50)
+    assert result["max_hinge_error"] <= PARITY_BUDGET[env_name], result
+
+
+def test_eval_physics_is_checked_by_name_before_anything_compiles(tmp_path):
+    from train import cli
+
+    argv = ["train", "--env", "reacher2d", "--eval_physics", "turbo"]
+    with pytest.raises(SystemExit, match="--eval_physics: reacher2d: physics 'turbo'"):
+        cli.main([*argv, "--out", str(tmp_path / "r")])
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(SystemExit, match="physics option iterations='x'"):
+        cli.main(["train", "--env.physics", "iterations=x", "--out", str(tmp_path / "r")])
+
+
+def test_the_recipe_trains_fast_and_evaluates_on_the_budgeted_physics():
+    from train.flags import build_configs, resolve_train_flags
+    from train.loop import Trainer
+
+    train, learner, tank, env, _ = resolve_train_flags(
+        ["--env", "reacher2d", "--num_envs", "8", "--total_steps", "80"], None, "accelerator"
+    )
+    assert env == {"physics": "fast"} and train["eval_physics"] == "default"
+    learner.update(batch_size=8, buffer_capacity=80)
+    tc, lc = build_configs(train, learner, tank, env)
+    trainer = Trainer(tc, lc, env_overrides=env)
+    assert trainer.neb_env.unwrapped.mj_model.opt.iterations == 2
+    assert trainer.eval_env.unwrapped.mj_model.opt.iterations == 5
+    # The CPU form keeps the MJCF's own options for training and evaluation alike.
+    train, _, _, env, _ = resolve_train_flags(["--env", "reacher2d"], None, "cpu")
+    assert env == {"physics": "mjcf"} and train["eval_physics"] == ""
+    # A user's --env.physics replaces the recipe's.
+    _, _, _, env, _ = resolve_train_flags(
+        ["--env", "reacher2d", "--env.physics", "default"], None, "accelerator"
+    )
+    assert env == {"physics": "default"}
