@@ -13,10 +13,10 @@ it measures, on the default JAX device:
   (:data:`envs.physics.EXACT`, the task's integrator and timestep): the largest hinge-joint
   angle error (rad) and the largest error of any ``qpos`` entry over the episodes and steps.
 
-``python -m benchmarks.physics --env reacher2d --out benchmarks/results/physics-h100/reacher2d.json``
-appends the rows to the JSON (one row per setting and env count, with the device, the JAX
-version and the ``XLA_FLAGS`` in force), so that settings measured in several processes
-(different ``XLA_FLAGS``) land in one file.
+``python -m benchmarks.physics --env reacher2d --out FILE.json`` appends the rows to the
+JSON (one row per setting, with the device, the JAX version and the ``XLA_FLAGS`` in
+force), so that settings measured in several processes (other ``XLA_FLAGS``) land in one
+file.
 """
 
 from __future__ import annotations
@@ -139,9 +139,7 @@ def parity(env_name: str, physics: str, episodes: int = 16, steps: int = 50, see
         return jax.lax.scan(body, data, ctrls)[1]
 
     mjx_qpos = np.asarray(
-        jax.jit(jax.vmap(episode))(
-            qpos0.astype(np.float32), qvel0.astype(np.float32), actions
-        ),
+        jax.jit(jax.vmap(episode))(qpos0.astype(np.float32), qvel0.astype(np.float32), actions),
         np.float64,
     )
     c_qpos = np.zeros_like(mjx_qpos)
@@ -159,15 +157,17 @@ def parity(env_name: str, physics: str, episodes: int = 16, steps: int = 50, see
         int(m.jnt_qposadr[j]) for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
     ]
     error = np.abs(mjx_qpos - c_qpos)
-    finite = bool(np.all(np.isfinite(mjx_qpos)))
+    if not np.all(np.isfinite(mjx_qpos)):
+        error = np.full_like(error, np.inf)
+    hinge = error[..., hinges]
     return {
         "episodes": episodes,
         "steps": steps,
-        "max_hinge_error": float(np.max(error[..., hinges])) if finite else float("inf"),
-        "max_qpos_error": float(np.max(error)) if finite else float("inf"),
-        "hinge_error_at_10": float(np.max(error[:, : min(10, steps)][..., hinges]))
-        if finite
-        else float("inf"),
+        "max_hinge_error": float(np.max(hinge)),
+        "max_qpos_error": float(np.max(error)),
+        "hinge_error_at_10": float(np.max(hinge[:, : min(10, steps)])),
+        # The largest hinge error within the first n steps, n = 1..steps.
+        "hinge_error_within": np.maximum.accumulate(np.max(hinge, axis=(0, 2))).tolist(),
     }
 
 
@@ -175,7 +175,7 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="reacher2d")
     p.add_argument("--grid", nargs="*", help="settings (default: the task's grid)")
-    p.add_argument("--num_envs", default="1024,4096", help="env counts for the speed, comma-separated")
+    p.add_argument("--num_envs", default="1024,4096", help="env counts, comma-separated")
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--episodes", type=int, default=16)
     p.add_argument("--repeats", type=int, default=3)
@@ -220,9 +220,11 @@ def main(argv=None) -> None:
         par = row.get("parity", {})
         print(
             f"{args.env} [{physics}] {args.label} "
-            + " ".join(f"{s['num_envs']}: {s['ms_per_step']:.2f} ms/step "
-                       f"({s['env_steps_per_s'] / 1e6:.2f}M/s, compile {s['compile_s']:.1f} s)"
-                       for s in row["speed"])
+            + " ".join(
+                f"{s['num_envs']}: {s['ms_per_step']:.2f} ms/step "
+                f"({s['env_steps_per_s'] / 1e6:.2f}M/s, compile {s['compile_s']:.1f} s)"
+                for s in row["speed"]
+            )
             + (f" | max hinge err {par['max_hinge_error']:.2e}" if par else ""),
             flush=True,
         )

@@ -93,6 +93,12 @@ PHYSICS = {
     "exact": envs_physics.EXACT,
 }
 
+# The parity budget of "default" (as the reacher's, envs/reacher2d.py). The arm pushes a free
+# box: 4.7e-5 rad within 10 steps, 5.5e-3 within 50, the same at 8 and 32 iterations (contact
+# sensitivity, not the solver's convergence), 2.3e-2 at 4 iterations of 4.
+PARITY_BUDGET = {10: 1e-3, 50: 1e-2}
+
+
 @dataclasses.dataclass(frozen=True)
 class Arm1DConfig:
     """Static settings of the pushing task (defaults: thesis Ch. 5, facts file).

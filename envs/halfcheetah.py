@@ -73,6 +73,12 @@ PHYSICS = {
     "exact": envs_physics.EXACT,
 }
 
+# The parity budget of "default" (as the reacher's, envs/reacher2d.py). Random actions throw
+# the cheetah about on its contacts, where trajectories diverge: 8.7e-4 rad within 10 steps
+# (0.5 s), 0.36 within 50; 2 iterations of 4 give 0.34 within 10.
+PARITY_BUDGET = {10: 1e-3}
+
+
 @dataclasses.dataclass(frozen=True)
 class HalfCheetahConfig:
     """Static settings of the HalfCheetah task (defaults: thesis Ch. 6 and gym's v5).

@@ -55,6 +55,11 @@ PHYSICS = {
     "exact": envs_physics.EXACT,
 }
 
+# The parity budget of "default": the largest hinge-joint angle error (rad) of MJX in float32
+# against MuJoCo C in float64 with "exact", within the first N random control steps (N: the
+# key). Measured on the CPU: 2.9e-5 rad at 50 steps; 4 iterations give 1.2e-3, "fast" 2.4e-2.
+PARITY_BUDGET = {50: 1e-3}
+
 OBSERVATION_NAMES = (
     "cos_q1",
     "cos_q2",

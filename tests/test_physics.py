@@ -17,10 +17,16 @@ from benchmarks.physics import parity
 from envs import physics
 from envs.base import load_asset, rk4_step
 
-# Each task's parity budget: the largest hinge-joint angle error (rad) of MJX in float32 with
-# the task's default options against MuJoCo C in float64 with MuJoCo's default solver
-# settings, over 50 random control steps from the task's reset.
-PARITY_BUDGET = {"reacher2d": 1e-3, "arm1d_push": 1e-3, "halfcheetah": 5e-2}
+
+def _within_budget(env_name: str, physics_name: str, episodes: int) -> tuple[bool, dict]:
+    """Each task's PARITY_BUDGET ({steps: rad}): MJX in float32 with ``physics_name`` against
+    MuJoCo C in float64 with MuJoCo's default solver settings, from the task's reset."""
+    import importlib
+
+    budget = importlib.import_module(envs.spec(env_name).task.__module__).PARITY_BUDGET
+    result = parity(env_name, physics_name, episodes=episodes, steps=max(budget))
+    within = result["hinge_error_within"]
+    return all(within[n - 1] <= tol for n, tol in budget.items()), result
 
 
 def test_parse_and_apply():
@@ -111,23 +117,23 @@ def test_rk4_step_float32_matches_mjx_step_closely():
 
 
 def test_reacher_default_is_within_its_parity_budget():
-    result = parity("reacher2d", "default", episodes=16, steps=50)
-    assert result["max_hinge_error"] <= PARITY_BUDGET["reacher2d"], result
+    ok, result = _within_budget("reacher2d", "default", 16)
+    assert ok, result
 
 
 @pytest.mark.integration
 def test_reacher_fast_preset_is_outside_the_budget():
     """The "fast" preset is beyond the budget, so runs trained on it are judged on
     "default" (its documented deviation is measured, not assumed)."""
-    result = parity("reacher2d", "fast", episodes=16, steps=50)
-    assert result["max_hinge_error"] > PARITY_BUDGET["reacher2d"], result
+    ok, result = _within_budget("reacher2d", "fast", 16)
+    assert not ok, result
 
 
 @pytest.mark.integration
 @pytest.mark.parametrize("env_name", ["arm1d_push", "halfcheetah"])
 def test_task_default_is_within_its_parity_budget(env_name):
-    result = parity(env_name, "default", episodes=8, steps=50)
-    assert result["max_hinge_error"] <= PARITY_BUDGET[env_name], result
+    ok, result = _within_budget(env_name, "default", 16)
+    assert ok, result
 
 
 def test_eval_physics_is_checked_by_name_before_anything_compiles(tmp_path):

@@ -17,15 +17,17 @@ import envs
 from envs.reacher2d import OBSERVATION_NAMES, Reacher2D
 from nebjax.wrapper import AutoResetWrapper, NEBWrapper
 
-# MJX (float32) against MuJoCo C (float64), 50 control steps of random torques: the joint
-# trajectories agree to this many radians (float64 MJX agrees to 1e-5 at the model's solver
-# tolerance of 1e-6, and to 1e-15 at MuJoCo's default of 1e-8).
+# MJX (float32) against MuJoCo C (float64) with the same solver options (the MJCF's own,
+# physics="mjcf"), 50 control steps of random torques: the joint trajectories agree to this
+# many radians (float64 MJX agrees to 1e-5 at the model's solver tolerance of 1e-6, and to
+# 1e-15 at MuJoCo's default of 1e-8). The default preset's budget against MuJoCo's default
+# solver settings is tests/test_physics.py's.
 PARITY_QPOS_ATOL = 1e-4
 PARITY_STEPS = 50
 
 
 def test_parity_with_mujoco_c():
-    env = Reacher2D()
+    env = Reacher2D(physics="mjcf")
     m = env.mj_model
     d = mujoco.MjData(m)
     rng = np.random.default_rng(0)

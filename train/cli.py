@@ -141,6 +141,7 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
     learner_defaults.update(r["learner"])
     tank_defaults = {f.name: getattr(spec.tank, f.name) for f in dataclasses.fields(TankConfig)}
     env_defaults = {f.name: f.default for f in dataclasses.fields(spec.task_config)}
+    env_defaults.update(r["env"])
     aliases = ", ".join(f"--tank.{a} = --tank.{n}" for a, n in TANK_ALIASES.items())
     parts = [
         "usage: nebjax train [--env NAME] [--out DIR | --resume DIR] [--FLAG VALUE ...]",
@@ -172,7 +173,7 @@ def train_help(env_name: str, device: str = "accelerator") -> str:
         "",
         _help_group(f"tank (preset of {env_name}; {aliases})", "tank.", TankConfig, tank_defaults),
         "",
-        _help_group(f"env {env_name}", "env.", spec.task_config, env_defaults),
+        _help_group(f"env {env_name}", "env.", spec.task_config, env_defaults, marks(r["env"])),
     ]
     return "\n".join(parts)
 
