@@ -610,13 +610,15 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
         "tank": tank,
         "env": env,
     }
+    # A run saved before a setting existed has the value that setting's absence meant.
+    before = {"train": {f.name: f.default for f in dataclasses.fields(type(tc))}}
     for group, values in want.items():
         for key, value in values.items():
-            if saved.get(group, {}).get(key) != value:
-                return (
-                    f"{folder}'s training has {group}.{key} = "
-                    f"{saved.get(group, {}).get(key)!r}, the item's is {value!r}"
-                )
+            got = saved.get(group, {}).get(key, before.get(group, {}).get(key))
+            if group == "env" and key == "physics" and _same_physics(tc.env, got, value):
+                continue
+            if got != value:
+                return f"{folder}'s training has {group}.{key} = {got!r}, the item's is {value!r}"
         extra = set(saved.get(group, {})) - set(values) - {"max_seconds"}
         if extra:
             return f"{folder}'s training has {group} settings the item has not: {sorted(extra)}"
@@ -632,6 +634,20 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
         if theirs[key] != mine[key]:
             return f"{folder} was measured with --{key} {theirs[key]}, the item's is {mine[key]}"
     return None
+
+
+def _same_physics(env_name: str, a: str, b: str) -> bool:
+    """Whether two physics settings of a task (preset names or options) are the same options."""
+    import importlib
+
+    import envs
+    from envs.physics import resolve
+
+    presets = importlib.import_module(envs.spec(env_name).task.__module__).PHYSICS
+    try:
+        return resolve(a, presets) == resolve(b, presets)
+    except ValueError:
+        return False
 
 
 def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:

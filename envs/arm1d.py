@@ -86,10 +86,11 @@ TANK_OBSERVATION_NAMES = ("E/Emax", "E_prev/Emax", "E_in", "E_in_prev", "E_out",
 BOX_NAMES = ("box_pos", "box_neg")
 
 
-# Physics presets (``physics=``; envs.physics): "default" is the MJCF's own <option>,
-# "exact" MuJoCo's default solver settings, the parity reference.
+# Physics presets (``physics=``; envs.physics): "default" (and "mjcf") is the MJCF's own
+# <option>, "exact" MuJoCo's default solver settings, the parity reference.
 PHYSICS = {
     "default": "",
+    "mjcf": "",
     "exact": envs_physics.EXACT,
 }
 

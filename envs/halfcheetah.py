@@ -66,10 +66,11 @@ OBSERVATION_NAMES = (
 OBS_SLOTS = ("energy_fraction", "prev_energy_fraction", "energy_in", "energy_out")
 
 
-# Physics presets (``physics=``; envs.physics): "default" is the MJCF's own <option>,
-# "exact" MuJoCo's default solver settings, the parity reference.
+# Physics presets (``physics=``; envs.physics): "default" (and "mjcf") is the MJCF's own
+# <option>, "exact" MuJoCo's default solver settings, the parity reference.
 PHYSICS = {
     "default": "",
+    "mjcf": "",
     "exact": envs_physics.EXACT,
 }
 

@@ -155,6 +155,8 @@ def test_the_recipe_trains_fast_and_evaluates_on_the_budgeted_physics():
         ["--env", "reacher2d", "--num_envs", "8", "--total_steps", "80"], None, "accelerator"
     )
     assert env == {"physics": "fast"} and train["eval_physics"] == "default"
+    # Where nothing chose the physics, the run still records it.
+    assert resolve_train_flags(["--env", "reacher2d"], None, "thesis")[3] == {"physics": "default"}
     learner.update(batch_size=8, buffer_capacity=80)
     tc, lc = build_configs(train, learner, tank, env)
     trainer = Trainer(tc, lc, env_overrides=env)
@@ -168,3 +170,18 @@ def test_the_recipe_trains_fast_and_evaluates_on_the_budgeted_physics():
         ["--env", "reacher2d", "--env.physics", "default"], None, "accelerator"
     )
     assert env == {"physics": "default"}
+
+
+def test_an_old_runs_config_keeps_the_physics_it_was_trained_on(tmp_path):
+    """Runs saved before the physics setting ran the MJCF's own options: loading their
+    config.json (eval, resume) names those, not today's default."""
+    import json
+
+    from train.result import read_config
+
+    (tmp_path / "config.json").write_text(json.dumps({"train": {}, "env": {"omega_max": 1.0}}))
+    assert read_config(str(tmp_path))["env"] == {"omega_max": 1.0, "physics": "mjcf"}
+    (tmp_path / "config.json").write_text(json.dumps({"train": {}, "env": {"physics": "fast"}}))
+    assert read_config(str(tmp_path))["env"] == {"physics": "fast"}
+    for name in ("reacher2d", "arm1d_push", "halfcheetah"):
+        envs.make(name, physics="mjcf")

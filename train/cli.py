@@ -41,7 +41,7 @@ from train.recipes import (
     default_recipe_device,
     recipe,
 )
-from train.result import SolveTracker, read_rows
+from train.result import SolveTracker, read_rows, with_saved_physics
 
 # What `nebjax train` writes into a run directory (a fresh run over an old one removes these).
 RUN_OUTPUTS = (
@@ -264,7 +264,7 @@ def _load_config(run_dir: str, flag: str) -> dict:
     if not os.path.exists(path):
         raise SystemExit(f"nebjax: error: {flag}{run_dir}: no config.json there (not a run dir)")
     with open(path) as f:
-        return json.load(f)
+        return with_saved_physics(json.load(f))
 
 
 def _atomic_json(path: str, value) -> None:

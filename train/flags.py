@@ -175,5 +175,9 @@ def resolve_train_flags(
         train = {**defaults, **r["train"], **train, "env": env_name}
         learner = {**r["learner"], **learner}
         env = {**r["env"], **env}
+        # The physics is recorded even where nothing chose it, so that the run's saved
+        # config names it (a config without it is an older run's: train.result).
+        if "physics" in {f.name for f in dataclasses.fields(envs.spec(env_name).task_config)}:
+            env.setdefault("physics", "default")
     train, notes = fit_intervals(train, explicit)
     return train, learner_tuples(learner), tank, env, notes

@@ -73,9 +73,19 @@ def read_rows(run_dir: str) -> list[dict]:
 
 def read_config(run_dir: str) -> dict:
     """The run's saved ``config.json`` (its ``train``, ``learner``, ``tank`` and ``env``
-    settings)."""
+    settings), as :func:`with_saved_physics` completes it."""
     with open(os.path.join(run_dir, "config.json")) as f:
-        return json.load(f)
+        return with_saved_physics(json.load(f))
+
+
+def with_saved_physics(config: dict) -> dict:
+    """A saved config whose ``env`` has no ``physics`` comes from before the setting existed,
+    when every task ran its MJCF's own options: it gets ``physics: "mjcf"``, so that a
+    resumed or evaluated old run keeps the physics it was trained on."""
+    env = config.get("env")
+    if isinstance(env, dict) and "physics" not in env:
+        config["env"] = {**env, "physics": "mjcf"}
+    return config
 
 
 def has_checkpoint(run_dir: str) -> bool:
