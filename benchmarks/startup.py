@@ -30,6 +30,9 @@ def main(argv=None) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--compile_cache", default="", help="JAX persistent cache folder; '' off")
     p.add_argument("--label", default="")
+    p.add_argument(
+        "--recipe", default="auto", help="the recipe's form: auto (JAX's device) or a form"
+    )
     args, rest = p.parse_known_args(argv)
     rec = {"label": args.label, "flags": rest, "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
@@ -51,7 +54,9 @@ def main(argv=None) -> None:
         jax.config.update("jax_enable_compilation_cache", False)
     rec["imports_s"] = round(time.perf_counter() - T0, 3)
     print(f"imports_s (from the interpreter's start): {rec['imports_s']:.2f} s", flush=True)
-    train, learner, tank, env, _ = resolve_train_flags(rest, None, default_recipe_device())
+    form = default_recipe_device() if args.recipe == "auto" else args.recipe
+    train, learner, tank, env, _ = resolve_train_flags(rest, None, form)
+    rec["recipe"] = form
     tc, lc = build_configs(train, learner, tank, env)
     t = time.perf_counter()
     jax.devices()

@@ -231,10 +231,11 @@ class Arm1D(MjxEnv):
         )
 
     def pipeline_init(self, qpos, qvel, box_mass=None, **fields) -> mjx.Data:
-        """``mjx.Data`` at the given state, forward-computed with the boxes' masses."""
+        """``mjx.Data`` at the given state with its kinematics computed (the boxes' masses
+        do not enter them; see :meth:`envs.base.MjxEnv.pipeline_init`)."""
         model = self.mjx_model if box_mass is None else self.model_for(box_mass)
         data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
-        return self.forward(model, data)
+        return self.kinematics(model, data)
 
     def pipeline_step(self, data: mjx.Data, ctrl: jax.Array, box_mass=None) -> mjx.Data:
         """``n_substeps`` calls of ``mjx.step`` with the control held, on the masses' model."""
@@ -266,7 +267,7 @@ class Arm1D(MjxEnv):
     def with_box_mass(self, state: State, box_mass: jax.Array) -> State:
         """``state`` (this task's, or a wrapper's around it, at reset) with the boxes' masses
         set to ``box_mass`` (``(2,)``, kg) instead of the drawn ones: the studies' fixed masses.
-        The physics state is forward-computed again with the new masses."""
+        The physics state's kinematics are computed again."""
         box_mass = jnp.asarray(box_mass, state.info["box_mass"].dtype)
         data = state.pipeline_state
         data = self.pipeline_init(data.qpos, data.qvel, box_mass)

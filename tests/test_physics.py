@@ -185,3 +185,23 @@ def test_an_old_runs_config_keeps_the_physics_it_was_trained_on(tmp_path):
     assert read_config(str(tmp_path))["env"] == {"physics": "fast"}
     for name in ("reacher2d", "arm1d_push", "halfcheetah"):
         envs.make(name, physics="mjcf")
+
+
+@pytest.mark.parametrize("env_name", ["reacher2d", "arm1d_push"])
+def test_a_kinematics_only_reset_steps_as_a_forward_computed_one(env_name):
+    """pipeline_init computes kinematics only; the next steps equal those from a fully
+    forward-computed reset bit for bit, and the reset's poses equal forward's (to float32
+    rounding: two compiled programs)."""
+    env = envs.make(env_name, neb=False)
+    state = env.reset(jax.random.PRNGKey(3))
+    data = state.pipeline_state
+    full = jax.jit(lambda d: env.forward(env.mjx_model, d))(data)
+    np.testing.assert_allclose(data.geom_xpos, full.geom_xpos, atol=1e-6)
+    np.testing.assert_allclose(data.xpos, full.xpos, atol=1e-6)
+    step = jax.jit(lambda d, u: env.pipeline_step(d, u))
+    a, b = data, full
+    for u in jnp.linspace(-1.0, 1.0, 3 * env.action_size).reshape(3, env.action_size):
+        a, b = step(a, u), step(b, u)
+        np.testing.assert_array_equal(a.qpos, b.qpos)
+        np.testing.assert_array_equal(a.qvel, b.qvel)
+    assert not np.array_equal(a.qpos, data.qpos)
