@@ -2,7 +2,9 @@
 # The fast-accelerator measurements, most important first, each capped so that partial
 # results come back: bash benchmarks/gpu_fast.sh OUT [PART ...]. Parts: physics (the
 # reacher's options, speed), xla (the same under XLA command-buffer flags), startup (the
-# default command's start-up breakdown), tasks (arm1d_push and halfcheetah options).
+# default command's start-up breakdown), tasks (arm1d_push and halfcheetah options),
+# physics2 (the presets with the one-forward RK4), learn (a learner grid, LEARN_GRID), target
+# (the default command, seeds 0-4 one at a time, cold).
 set -uo pipefail
 out=${1:?OUT folder}; shift
 parts=${*:-physics xla startup tasks}
@@ -18,7 +20,7 @@ for part in $parts; do
       for flags in "--xla_gpu_enable_command_buffer=" \
           "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"; do
         XLA_FLAGS="$flags" timeout 100 $py -m benchmarks.physics --env reacher2d --no_parity \
-          --num_envs 1024,4096 --repeats 2 --grid "" $fast --label "$flags" --out "$out/physics.json"
+          --num_envs 1024,4096 --repeats 2 --grid "" $fast --label="$flags" --out "$out/physics.json"
       done ;;
     startup)
       timeout 150 $py -m benchmarks.startup --env reacher2d --label default-cold \
@@ -45,6 +47,18 @@ for part in $parts; do
 u4b16k --learner.updates_per_step 4 --learner.batch_size 16384
 e4096 --num_envs 4096 --eval_every 2048000 --log_every 409600 --learner.buffer_capacity 4096000
 u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
+    target)  # the issue's protocol: seeds 0-4 one at a time, the recipe as it stands, each
+      # from an empty compilation cache (JAX_COMPILATION_CACHE_DIR, which --compile_cache
+      # auto takes); --stop_when_solved and --max_seconds only end the run after the
+      # evaluation that solves, --checkpoint_every 0 keeps the big checkpoints out of it.
+      for seed in ${TARGET_SEEDS:-0 1 2 3 4}; do
+        rm -rf "/tmp/cache-$seed" "/tmp/target-$seed"; mkdir -p "/tmp/cache-$seed"
+        JAX_COMPILATION_CACHE_DIR="/tmp/cache-$seed" timeout 160 $py -m train.cli train \
+          --env reacher2d --seed "$seed" --stop_when_solved true --max_seconds 130 \
+          --checkpoint_every 0 --quiet --out "/tmp/target-$seed" > "/tmp/target-$seed.log" 2>&1
+        tail -1 "/tmp/target-$seed.log"
+        cp "/tmp/target-$seed/metrics.jsonl" "$out/target-seed$seed.jsonl"
+      done ;;
     *) echo "unknown part $part" >&2 ;;
   esac
 done
