@@ -179,10 +179,16 @@ def test_an_old_runs_config_keeps_the_physics_it_was_trained_on(tmp_path):
 
     from train.result import read_config
 
-    (tmp_path / "config.json").write_text(json.dumps({"train": {}, "env": {"omega_max": 1.0}}))
-    assert read_config(str(tmp_path))["env"] == {"omega_max": 1.0, "physics": "mjcf"}
-    (tmp_path / "config.json").write_text(json.dumps({"train": {}, "env": {"physics": "fast"}}))
-    assert read_config(str(tmp_path))["env"] == {"physics": "fast"}
+    def saved(env_name, env):
+        (tmp_path / "config.json").write_text(json.dumps({"train": {"env": env_name}, "env": env}))
+        return read_config(str(tmp_path))["env"]
+
+    assert saved("reacher2d", {"omega_max": 1.0}) == {"omega_max": 1.0, "physics": "mjcf"}
+    assert saved("reacher2d", {"physics": "fast"}) == {"physics": "fast"}
+    # A task without the setting (here the tests' toy task) is left as it was saved.
+    import toy_env
+
+    assert saved(toy_env.NAME, {}) == {}
     for name in ("reacher2d", "arm1d_push", "halfcheetah"):
         envs.make(name, physics="mjcf")
 

@@ -82,10 +82,23 @@ def with_saved_physics(config: dict) -> dict:
     """A saved config whose ``env`` has no ``physics`` comes from before the setting existed,
     when every task ran its MJCF's own options: it gets ``physics: "mjcf"``, so that a
     resumed or evaluated old run keeps the physics it was trained on."""
-    env = config.get("env")
-    if isinstance(env, dict) and "physics" not in env:
+    env, name = config.get("env"), config.get("train", {}).get("env")
+    if isinstance(env, dict) and "physics" not in env and name and _has_physics(name):
         config["env"] = {**env, "physics": "mjcf"}
     return config
+
+
+def _has_physics(env_name: str) -> bool:
+    """Whether the task's settings have ``physics`` (a task of one's own may not)."""
+    import dataclasses
+
+    import envs
+
+    try:
+        fields = dataclasses.fields(envs.spec(env_name).task_config)
+    except ValueError:
+        return False  # an unknown env is named where the run is built
+    return any(f.name == "physics" for f in fields)
 
 
 def has_checkpoint(run_dir: str) -> bool:
