@@ -4,7 +4,7 @@
 # reacher's options, speed), xla (the same under XLA command-buffer flags), startup (the
 # default command's start-up breakdown), tasks (arm1d_push and halfcheetah options),
 # physics2 (the presets with the one-forward RK4), learn (a learner grid, LEARN_GRID), target
-# (the default command, seeds 0-4 one at a time, cold).
+# (the default command, seeds 0-4 one at a time, cold), startup-flags (XLA compile settings).
 set -uo pipefail
 out=${1:?OUT folder}; shift
 parts=${*:-physics xla startup tasks}
@@ -25,6 +25,11 @@ for part in $parts; do
     startup)
       timeout 150 $py -m benchmarks.startup --env reacher2d --label default-cold \
         --out "$out/startup.json" ;;
+    startup-flags)  # XLA settings that may trade compile time for speed (ms_per_iteration)
+      for flags in "--xla_backend_optimization_level=0" "--xla_llvm_disable_expensive_passes=true"; do
+        XLA_FLAGS="$flags" timeout 100 $py -m benchmarks.startup --env reacher2d \
+          --label="$flags" --out "$out/startup.json"
+      done ;;
     tasks)
       timeout 100 $py -m benchmarks.physics --env arm1d_push --no_parity --num_envs 1024 \
         --repeats 2 --out "$out/physics.json"
