@@ -33,7 +33,8 @@ def rk4_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
 
     ``mjx.step`` calls ``forward`` for the first stage and unrolls the other three, so its
     graph holds four copies of the forward pass (collision, constraints, the solver's loops);
-    here it holds one, which compiles in about a quarter of the time. Stage ``i`` evaluates
+    here it holds one (the reacher's 50-step scan compiles in 9.5 s instead of 19-21 s on an
+    H100, docs/fast.md). Stage ``i`` evaluates
     the dynamics at the step's start advanced by ``_RK4_ADVANCE[i]`` of a step with the
     previous stage's velocity and acceleration (the first stage at the start itself); the
     step then advances with the weighted sums of the stages' velocities, accelerations and
@@ -90,7 +91,8 @@ def rk4_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
 
 
 def physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
-    """``mjx.step``, with RK4 as :func:`rk4_step` (the same step, a quarter of the graph)."""
+    """``mjx.step``, with RK4 as :func:`rk4_step` (the same step, one forward pass traced
+    instead of four)."""
     if model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
         return rk4_step(model, data)
     return mjx.step(model, data)
@@ -159,7 +161,7 @@ class MjxEnv(Env):
         computes them from ``qpos``, ``qvel``, ``act``, ``ctrl`` and ``qacc_warmstart``
         (zero here, as after a full ``mjx.forward``) before it reads any, so the next step
         is the same bit for bit. Skipping ``forward`` at reset keeps a constraint solve out
-        of every auto-reset: the training step's program is about 40% smaller.
+        of every auto-reset: the reacher's training step program is about a quarter smaller.
         """
         data = mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
         return self.kinematics(self.mjx_model, data)
