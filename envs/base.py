@@ -150,7 +150,9 @@ class MjxEnv(Env):
     def kinematics(self, model: mjx.Model, data: mjx.Data) -> mjx.Data:
         """``mjx.kinematics`` on ``model`` (body, geom and site poses), at the physics'
         precision."""
-        with self.physics_precision():
+        # Named as forward's phases are (fwd_*), where profiles and scatter audits
+        # (benchmarks.determinism) look for the physics.
+        with self.physics_precision(), jax.named_scope("fwd_kinematics"):
             return mjx.kinematics(model, data)
 
     def pipeline_init(self, qpos: jax.Array, qvel: jax.Array, **fields) -> mjx.Data:
