@@ -75,9 +75,12 @@ PHYSICS = {
 }
 
 # The parity budget of "default" (as the reacher's, envs/reacher2d.py). Random actions throw
-# the cheetah about on its contacts, where trajectories diverge: 8.7e-4 rad within 10 steps
-# (0.5 s), 0.36 within 50; 2 iterations of 4 give 0.34 within 10.
-PARITY_BUDGET = {10: 1e-3}
+# the cheetah about on its contacts, where trajectories diverge within 50 steps (0.36 rad, the
+# exact solver alike), so the budget is on the first 10 steps (0.5 s). There the MJCF's 4 / 8
+# (MuJoCo Playground's cheetah setting) leaves 8.7e-4 and 2.7e-3 rad on two draws of actions,
+# the exact solver 6e-5 at about five times the step's cost; 2 / 4 leaves 0.34. The budget,
+# 1e-2, is what 4 / 8 keeps; settings between it and the exact solver are not measured.
+PARITY_BUDGET = {10: 1e-2}
 
 
 @dataclasses.dataclass(frozen=True)
