@@ -72,13 +72,7 @@ def main(argv=None) -> None:
     t = time.perf_counter()
     init_c = init.lower().compile()
     mark("init_compile_s", t)
-    shapes = init.out_info
-    places = trainer.shardings(shapes)
-    state_spec = jax.tree.map(
-        lambda s, q: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=q, weak_type=s.weak_type),
-        shapes,
-        places,
-    )
+    state_spec = trainer.state_spec(init.out_info)
     t = time.perf_counter()
     chunk = trainer.chunk_fn().trace(state_spec)
     mark("chunk_trace_s", t)

@@ -460,6 +460,15 @@ class Trainer:
         place = jax.devices()[0] if self.mesh is None else NamedSharding(self.mesh, PartitionSpec())
         return jax.device_put(keys, place)
 
+    def state_spec(self, shapes: LoopState) -> LoopState:
+        """The state's shapes (the initialiser's output info) with the placements
+        :meth:`shardings` gives: what the chunk and the evaluation are traced from."""
+        return jax.tree.map(
+            lambda s, p: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=p, weak_type=s.weak_type),
+            shapes,
+            self.shardings(shapes),
+        )
+
     def compile_programs(self, eval_key: jax.Array, evaluate: bool = True) -> Programs:
         """The run's three programs (initialiser, chunk, evaluation), each compiled in a
         background thread as soon as it is traced; ``evaluate=False`` (a run that never
@@ -478,13 +487,7 @@ class Trainer:
         init_fn, init_args = self._init_program()
         init = init_fn.trace(*init_args)
         init_done = pool.submit(lambda: init.lower().compile())
-        shapes = init.out_info
-        places = self.shardings(shapes)
-        state = jax.tree.map(
-            lambda s, p: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=p, weak_type=s.weak_type),
-            shapes,
-            places,
-        )
+        state = self.state_spec(init.out_info)
         chunk = self.chunk_fn().trace(state)
         chunk_done = pool.submit(lambda: chunk.lower().compile())
         keys = self.eval_keys(eval_key)
