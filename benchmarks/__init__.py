@@ -1,5 +1,7 @@
 """Throughput, time-to-solve and the thesis's studies."""
 
-# First: nebjax sets MuJoCo's OpenGL backend and imports MJX quietly (nebjax.quiet_import)
-# before any benchmark imports brax or MuJoCo.
-import nebjax  # noqa: F401
+# The studies are entry points (``nebjax bench``, ``python -m benchmarks.X``): the process is
+# set up (MuJoCo's OpenGL backend, MJX imported quietly) before any of them imports MuJoCo.
+from nebjax.entry import prepare_process
+
+prepare_process()

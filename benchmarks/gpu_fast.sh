@@ -127,18 +127,22 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       # from an empty compilation cache (JAX_COMPILATION_CACHE_DIR, which --compile_cache
       # auto takes); --stop_when_solved and --max_seconds only end the run after the
       # evaluation that solves, --checkpoint_every 0 keeps the big checkpoints out of it.
+      # TARGET_FLAGS adds flags to every run (a candidate), TARGET_NAME names its summary.
+      name=${TARGET_NAME:-target}
       for seed in ${TARGET_SEEDS:-0 1 2 3 4}; do
-        rm -rf "/tmp/cache-$seed" "/tmp/target-$seed"; mkdir -p "/tmp/cache-$seed"
+        run="/tmp/$name-$seed"
+        rm -rf "/tmp/cache-$seed" "$run"; mkdir -p "/tmp/cache-$seed"
+        # shellcheck disable=SC2086
         JAX_COMPILATION_CACHE_DIR="/tmp/cache-$seed" timeout 160 $py -m train.cli train \
           --env reacher2d --seed "$seed" --stop_when_solved true --max_seconds 130 \
-          --checkpoint_every 0 --quiet --out "/tmp/target-$seed" > "/tmp/target-$seed.log" 2>&1
-        tail -1 "/tmp/target-$seed.log"
-        mkdir -p /tmp/targets
-        cp "/tmp/target-$seed/metrics.jsonl" "/tmp/targets/target-seed$seed.jsonl"
-        cp "/tmp/target-$seed/startup.json" "/tmp/targets/target-seed$seed-startup.json"
+          --checkpoint_every 0 --quiet --out "$run" ${TARGET_FLAGS:-} > "$run.log" 2>&1
+        tail -1 "$run.log"
+        mkdir -p "/tmp/$name-runs"
+        cp "$run/metrics.jsonl" "/tmp/$name-runs/target-seed$seed.jsonl"
+        cp "$run/startup.json" "/tmp/$name-runs/target-seed$seed-startup.json"
         # One file for every seed so far (a device call returns only a few files).
-        $py -m benchmarks.target_summary /tmp/targets --out "$out/target.json" \
-          --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" > /dev/null
+        $py -m benchmarks.target_summary "/tmp/$name-runs" --out "$out/$name.json" \
+          --flags "${TARGET_FLAGS:-}" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" > /dev/null
       done ;;
     *) echo "unknown part $part" >&2 ;;
   esac

@@ -48,7 +48,7 @@ def interval(values) -> list[float]:
     return [round(float(x.mean() - half), 2), round(float(x.mean() + half), 2)]
 
 
-def summarise(folder: str, card: str, printed: dict[int, float]) -> dict:
+def summarise(folder: str, card: str, printed: dict[int, float], flags: str = "") -> dict:
     runs = {}
     for path in sorted(glob.glob(os.path.join(folder, "target-seed*.jsonl"))):
         seed = int(re.search(r"target-seed(\d+)\.jsonl$", path).group(1))
@@ -66,6 +66,7 @@ def summarise(folder: str, card: str, printed: dict[int, float]) -> dict:
         "protocol": "nebjax train --env reacher2d --seed N, one seed at a time, empty "
         "compilation cache; seconds from the process's start to the evaluation that passes "
         "the success rule",
+        "flags": flags,
         "seeds": sorted(runs),
         "solved": f"{len(solved)} of {len(times)}",
         "median_s": float(np.median(solved)) if len(solved) == len(times) else None,
@@ -81,9 +82,10 @@ def main(argv=None) -> None:
     p.add_argument("--card", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--printed", nargs="*", default=[], help="SEED=SECONDS")
+    p.add_argument("--flags", default="", help="the flags every run added to the protocol's")
     args = p.parse_args(argv)
     printed = {int(k): float(v) for k, v in (x.split("=") for x in args.printed)}
-    result = summarise(args.folder, args.card, printed)
+    result = summarise(args.folder, args.card, printed, args.flags)
     print(json.dumps({k: v for k, v in result.items() if k != "runs"}))
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)

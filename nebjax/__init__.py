@@ -1,13 +1,9 @@
-"""nebjax: the Neural Energy Budget framework on JAX and MuJoCo-XLA."""
+"""nebjax: the Neural Energy Budget framework on JAX and MuJoCo-XLA.
 
-# First: MuJoCo's OpenGL backend is set before anything imports MuJoCo.
-from nebjax import gl  # noqa: F401
+Importing it (or ``envs``, ``train``) has no side effects; the command lines set up the
+process first (:mod:`nebjax.entry`).
+"""
 
-# isort: split
-# Then MJX, once, without its notice that the optional Warp backend is absent.
-from nebjax import quiet_import  # noqa: F401
-
-# isort: split
 from nebjax.feeding import (
     FeedingFn,
     LinearFeeding,

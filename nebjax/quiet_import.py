@@ -3,9 +3,10 @@
 mujoco-mjx prints ``Failed to import warp: No module named 'warp'`` (and the same line for
 ``mujoco_warp``) to standard output when it is imported without NVIDIA Warp, an optional
 backend that nebjax does not use, so every nebjax command and test run began with two lines
-that look like errors. The first import of ``mujoco.mjx`` goes through :func:`import_mjx`:
-those two lines are dropped, and anything else it prints (Warp installed but failing to load,
-for example) is printed as before.
+that look like errors. The entry points (:func:`nebjax.entry.prepare_process`) make the first
+import of ``mujoco.mjx`` go through :func:`import_mjx`: those two lines are dropped, and
+anything else it prints (Warp installed but failing to load, for example) is printed as
+before. Importing nebjax as a library leaves MJX's import as it is.
 """
 
 from __future__ import annotations
@@ -36,6 +37,3 @@ def import_mjx() -> None:
     finally:  # what it printed before a failing import is shown too
         for line in kept_lines(out.getvalue()):
             print(line)
-
-
-import_mjx()

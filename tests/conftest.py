@@ -10,10 +10,12 @@ import os
 
 import jax
 
-# Before anything imports MuJoCo (the toy task below imports it directly): nebjax's packages
-# choose MuJoCo's OpenGL backend (MUJOCO_GL, nebjax.gl), which MuJoCo reads once, when it is
-# first imported.
-import train  # noqa: F401
+# Before anything imports MuJoCo (the toy task below imports it directly), the test process is
+# set up as the command lines set theirs up: MuJoCo's OpenGL backend (MUJOCO_GL, nebjax.gl),
+# which MuJoCo reads once, when it is first imported, and MJX's quiet import.
+from nebjax.entry import prepare_process
+
+prepare_process()
 
 _CACHE = os.path.abspath(
     os.environ.get("NEBJAX_TEST_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))

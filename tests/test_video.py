@@ -51,21 +51,25 @@ def test_the_gl_backend_is_egl_only_where_libegl_exists(monkeypatch):
     assert train.default_gl() == "egl"
 
 
-def test_any_package_imported_first_sets_the_gl_backend():
-    """A script may import the tasks before the learner: MuJoCo (imported with the tasks)
-    must still get nebjax's backend, and render exactly as when ``train`` comes first."""
+def test_importing_nebjax_changes_nothing_and_the_entry_points_set_the_gl_backend():
+    """Importing the packages leaves ``MUJOCO_GL`` as it was and MJX's import as MJX makes
+    it; an entry point's set-up (nebjax.entry, what ``nebjax`` and ``benchmarks`` run first)
+    sets nebjax's backend before MuJoCo is imported, and rendering then works as before."""
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
-    seen = {}
-    for first in ("train", "envs", "nebjax"):
-        script = (
-            f"import {first}, os, mujoco\n"
-            "from nebjax.gl import default_gl\n"
-            "from train.video import check_rendering\n"
-            "print(os.environ['MUJOCO_GL'] == default_gl(), check_rendering())\n"
-        )
+    library = "import nebjax, envs, train, os\nprint(os.environ.get('MUJOCO_GL'))\n"
+    entry = (
+        "from nebjax.entry import prepare_process\n"
+        "prepare_process()\n"
+        "import os, mujoco, train\n"
+        "from nebjax.gl import default_gl\n"
+        "from train.video import check_rendering\n"
+        "print(os.environ['MUJOCO_GL'] == default_gl(), check_rendering())\n"
+    )
+    seen = []
+    for script in (library, entry):
         out = subprocess.run(
             [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
         )
         assert out.returncode == 0, out.stderr
-        seen[first] = out.stdout.strip().splitlines()[-1]  # after any import chatter
-    assert seen == dict.fromkeys(seen, "True None"), seen
+        seen.append(out.stdout.strip().splitlines()[-1])  # after any import chatter
+    assert seen == ["None", "True None"], seen

@@ -23,8 +23,7 @@ def _process_start() -> float:
 # the interpreter, imports, compilation and evaluations are included.
 PROCESS_START = _process_start()
 
-# MuJoCo's OpenGL backend is set (nebjax.gl) before anything here imports MuJoCo: rollout
-# videos (train.video) use EGL where libEGL exists, unless the user chose another backend.
+# Rollout videos (train.video) use MuJoCo's OpenGL backend; nebjax's default (nebjax.gl).
 from nebjax.gl import default_gl  # noqa: E402, F401
 
 # The library's entry points (train.api), imported on first use: ``train.run(train.config(...))``.

@@ -8,6 +8,13 @@ into :class:`train.loop.TrainConfig`, ``--learner.X`` into :class:`train.ddpg.Le
 
 from __future__ import annotations
 
+# An entry point: the process is set up (MuJoCo's OpenGL backend, MJX's quiet import) before
+# the imports below bring MuJoCo in.
+from nebjax.entry import prepare_process
+
+prepare_process()
+
+# isort: split
 import argparse
 import contextlib
 import dataclasses

@@ -7,9 +7,10 @@ gets a side panel with the tank level as a bar (against ``Emax``, or the episode
 level when ``Emax`` is infinite) and its value. MP4 (H.264) through imageio's ffmpeg.
 
 The OpenGL backend is ``MUJOCO_GL``, read when MuJoCo is first imported: ``egl`` (GPU
-machines, and Mesa's software EGL on a CPU machine) or ``osmesa``. The first import of
-``nebjax``, ``envs`` or ``train`` sets it (:mod:`nebjax.gl`) to ``egl`` unless it is already
-set, or to ``disable`` where libEGL is missing (``egl`` would make importing MuJoCo fail);
+machines, and Mesa's software EGL on a CPU machine) or ``osmesa``. The command lines set it
+(:func:`nebjax.entry.prepare_process`) to ``egl`` unless it is already set, or to ``disable``
+where libEGL is missing (``egl`` would make importing MuJoCo fail); a script of your own calls
+``prepare_process()`` before it imports MuJoCo, or sets ``MUJOCO_GL``.
 :func:`check_rendering` says why rendering cannot work here, or returns None.
 """
 
@@ -33,7 +34,8 @@ def check_rendering() -> str | None:
         renderer = mujoco.Renderer(model, 8, 8)
         renderer.close()
     except Exception as e:  # the GL platform's own error, whatever it is
-        return f"MuJoCo cannot render here (MUJOCO_GL={_gl()}): {type(e).__name__}: {e}"
+        gl = _gl() or "unset; set it (egl, osmesa) before MuJoCo's first import"
+        return f"MuJoCo cannot render here (MUJOCO_GL={gl}): {type(e).__name__}: {e}"
     return None
 
 
