@@ -9,13 +9,24 @@ state has other shapes (more obstacles, another number of envs).
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
-import orbax.checkpoint as ocp
+
+if TYPE_CHECKING:
+    import orbax.checkpoint as ocp
+
+
+def _ocp():
+    """Orbax, imported on first use: about a second of import that a run's start-up (and a
+    run that never checkpoints) does not wait for."""
+    import orbax.checkpoint as ocp
+
+    return ocp
 
 
 def manager(run_dir: str, max_to_keep: int = 2) -> ocp.CheckpointManager:
+    ocp = _ocp()
     options = ocp.CheckpointManagerOptions(
         max_to_keep=max_to_keep, enable_async_checkpointing=False
     )
@@ -46,6 +57,7 @@ def save(run_dir: str, step: int, state: Any) -> None:
     """Save ``state`` (a :class:`train.loop.LoopState`) as checkpoint ``step``. Orbax writes
     to a temporary directory and renames it when complete, so an interrupted write leaves no
     checkpoint that loads."""
+    ocp = _ocp()
     params = {"actor": state.agent.actor, "critic": state.agent.critic}
     with manager(run_dir) as mngr:
         mngr.save(
@@ -89,6 +101,7 @@ def _restore(mngr, run_dir: str, step: int, args):
 def restore(run_dir: str, like: Any, step: int | None = None) -> tuple[int, Any]:
     """The latest (or given) checkpoint's whole state, in the structure and sharding of
     ``like``; :class:`DamagedCheckpoint` where its files cannot be read."""
+    ocp = _ocp()
     with manager(run_dir) as mngr:
         step = _step(mngr, run_dir, step)
         abstract = ocp.args.StandardRestore(_abstract(_nonempty(like)))
@@ -101,6 +114,7 @@ def restore(run_dir: str, like: Any, step: int | None = None) -> tuple[int, Any]
 def restore_params(run_dir: str, like: dict, step: int | None = None) -> tuple[int, dict]:
     """The latest (or given) checkpoint's ``{"actor": ..., "critic": ...}`` parameters, in the
     structure of ``like`` (arrays or ``jax.eval_shape`` output)."""
+    ocp = _ocp()
     with manager(run_dir) as mngr:
         step = _step(mngr, run_dir, step)
         abstract = ocp.args.StandardRestore(_abstract(like))
