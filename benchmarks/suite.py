@@ -134,7 +134,7 @@ def keep_previous(path: str) -> str:
     return target
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nebjax bench", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="folder for <device>.json and the plot")
     p.add_argument("--profile", choices=sorted(PROFILES), default="cpu")
@@ -161,7 +161,11 @@ def main(argv=None) -> int:
         action="store_true",
         help="start from DIR/<device>.json and replace only the sections run now",
     )
-    args = p.parse_args(argv)
+    return p
+
+
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """The sections to run; ``p.error`` (before JAX starts) on any bad flag."""
     sections = args.sections.split(",")
     if bad := [s for s in sections if s not in SECTIONS]:
         p.error(f"--sections: unknown {bad}; known: {list(SECTIONS)}")
@@ -171,6 +175,108 @@ def main(argv=None) -> int:
         p.error(f"--budget_seconds must be > 0, got {args.budget_seconds}")
     if args.solve_seconds is not None and not args.solve_seconds > 0:
         p.error(f"--solve_seconds must be > 0, got {args.solve_seconds}")
+    return sections
+
+
+class _Report:
+    """``<device>.json``: written after every section, so a cut-short run keeps what it
+    measured; ``--update`` starts from the earlier file."""
+
+    def __init__(self, p, args, sections, argv, t_start):
+        import jax
+
+        self.t_start = t_start
+        self.info = info = device_info()
+        if args.profile == "gpu" and info["platform"] == "cpu":
+            p.error("--profile gpu: no accelerator is visible to JAX here; use --profile cpu")
+        self.path = path = os.path.join(args.out, f"{info['slug']}.json")
+        previous = {}
+        if not args.update and os.path.exists(path):
+            print(f"the earlier {path} is kept as {keep_previous(path)}", flush=True)
+        if args.update and os.path.exists(path):
+            previous = json.load(open(path))
+            if "command" in previous:  # a file from before per-command records
+                previous["commands"] = [{"command": previous.pop("command"), "sections": "all"}]
+            if previous.get("profile") != args.profile:
+                p.error(
+                    f"--update: {path} is profile {previous.get('profile')!r}, not {args.profile!r}"
+                )
+        command = "python -m benchmarks.suite " + " ".join(
+            argv if argv is not None else sys.argv[1:]
+        )
+        self.result = {
+            **previous,
+            **info,
+            "profile": args.profile,
+            "env": args.env,
+            "versions": versions(),
+            "commands": [*previous.get("commands", []), {"command": command, "sections": sections}],
+            "compilation_cache": jax.config.jax_compilation_cache_dir,
+            "xla_python_client_preallocate": os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"],
+            "started": previous.get("started")
+            or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_start)),
+        }
+        self.t_prev = previous.get("elapsed_seconds", 0.0)  # --update: the earlier commands'
+        self.result["section_seconds"] = dict(previous.get("section_seconds", {}))
+        self.save()
+
+    def save(self, key=None, value=None):
+        if key:
+            self.result[key] = value
+        self.result["summary"] = summarize_result(self.result)
+        self.result["elapsed_seconds"] = self.t_prev + time.time() - self.t_start
+        write_json(self.path, self.result)
+
+    @contextlib.contextmanager
+    def timed(self, name):  # wall-clock of one section, compile included, kept in the file
+        t0 = time.time()
+        yield
+        self.result["section_seconds"][name] = time.time() - t0
+        self.save()
+
+
+def _compile_ahead(args, prof: dict, sections: list[str], workers: int) -> dict:
+    """The training and throughput sections' programs, compiled before any is timed. One pool
+    for both, so the throughput programs are traced while the training programs (traced
+    first: they take longest to compile) compile."""
+    plans = {}
+    with ThreadPoolExecutor(workers) as pool:
+        if "training" in sections:
+            plans["training"] = training.build(
+                args.env,
+                prof["training"],
+                prof["training_iterations"],
+                prof.get("buffer", 1_000_000),
+                workers,
+                pool,
+            )
+        if "throughput" in sections:
+            plans["throughput"] = throughput.build(
+                args.env, prof["num_envs"], prof["steps"], tuple(prof["variants"]), workers, pool
+            )
+    return plans
+
+
+def _solve_after(args, prof: dict, report: _Report) -> None:
+    """The time-to-solve section on its own, with what is left of ``--budget_seconds``."""
+    if prof["solve"] is None:
+        report.save("solve", cpu_solve_estimate(report.result, args.profile))
+        return
+    left = args.budget_seconds - (time.time() - report.t_start)
+    cap = min(args.solve_seconds or prof["solve"]["max_seconds"], left - 20)
+    if cap < 60:
+        report.save("solve", {"skipped": f"only {left:.0f} s of --budget_seconds left"})
+        return
+    print(f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s", flush=True)
+    running = start_solve(args.out, args.env, prof["solve"], cap, report.info["slug"])
+    report.save("solve", solve.finish(running))
+    print(f"time-to-solve: {report.result['solve'].get('per_seed')}", flush=True)
+
+
+def main(argv=None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    sections = _check(p, args)
     t_start = time.time()
     # Grow device memory on demand: the time-to-solve subprocess needs its share of the device.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
@@ -180,56 +286,8 @@ def main(argv=None) -> int:
         envs.spec(args.env)
     except ValueError as e:
         p.error(f"--env: {e}")
-    import jax
-
     prof = PROFILES[args.profile]
-    info = device_info()
-    if args.profile == "gpu" and info["platform"] == "cpu":
-        p.error("--profile gpu: no accelerator is visible to JAX here; use --profile cpu")
-    path = os.path.join(args.out, f"{info['slug']}.json")
-    previous = {}
-    if not args.update and os.path.exists(path):
-        print(f"the earlier {path} is kept as {keep_previous(path)}", flush=True)
-    if args.update and os.path.exists(path):
-        previous = json.load(open(path))
-        if "command" in previous:  # a file from before per-command records
-            previous["commands"] = [{"command": previous.pop("command"), "sections": "all"}]
-        if previous.get("profile") != args.profile:
-            p.error(
-                f"--update: {path} is profile {previous.get('profile')!r}, not {args.profile!r}"
-            )
-    command = "python -m benchmarks.suite " + " ".join(argv if argv is not None else sys.argv[1:])
-    result = {
-        **previous,
-        **info,
-        "profile": args.profile,
-        "env": args.env,
-        "versions": versions(),
-        "commands": [*previous.get("commands", []), {"command": command, "sections": sections}],
-        "compilation_cache": jax.config.jax_compilation_cache_dir,
-        "xla_python_client_preallocate": os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"],
-        "started": previous.get("started")
-        or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_start)),
-    }
-
-    def save(key=None, value=None):
-        if key:
-            result[key] = value
-        result["summary"] = summarize_result(result)
-        result["elapsed_seconds"] = t_prev + time.time() - t_start
-        write_json(path, result)
-
-    t_prev = previous.get("elapsed_seconds", 0.0)  # --update: seconds of the earlier commands
-    result["section_seconds"] = dict(previous.get("section_seconds", {}))
-    save()
-
-    @contextlib.contextmanager
-    def timed(name):  # wall-clock of one section, compile included, kept in the file
-        t0 = time.time()
-        yield
-        result["section_seconds"][name] = time.time() - t0
-        save()
-
+    report = _Report(p, args, sections, argv, t_start)
     workers = prof.get("compile_workers", 1)
     solve_prof = prof["solve"] if "solve" in sections else None
     overlap = bool(
@@ -246,36 +304,12 @@ def main(argv=None) -> int:
         # short autotuning runs), which are timed after it ends.
         cap = args.solve_seconds or solve_prof["max_seconds"]
         print(f"time-to-solve: {solve_prof['seeds']} seeds, cap {cap:.0f} s", flush=True)
-        running = start_solve(args.out, args.env, solve_prof, cap, info["slug"])
+        running = start_solve(args.out, args.env, solve_prof, cap, report.info["slug"])
         first = solve.wait_first_chunk(running)  # its own compile runs with the host idle
         print(f"time-to-solve: first chunk after {first:.0f} s; compiling the rest", flush=True)
-    plans = {}
     try:
-        # One pool for both sections, so the throughput programs are traced while the training
-        # programs (traced first: they take longest to compile) compile; leaving the block
-        # waits until every program has compiled.
-        with (
-            timed("compile_ahead" if workers > 1 else "build"),
-            ThreadPoolExecutor(workers) as pool,
-        ):
-            if "training" in sections:
-                plans["training"] = training.build(
-                    args.env,
-                    prof["training"],
-                    prof["training_iterations"],
-                    prof.get("buffer", 1_000_000),
-                    workers,
-                    pool,
-                )
-            if "throughput" in sections:
-                plans["throughput"] = throughput.build(
-                    args.env,
-                    prof["num_envs"],
-                    prof["steps"],
-                    tuple(prof["variants"]),
-                    workers,
-                    pool,
-                )
+        with report.timed("compile_ahead" if workers > 1 else "build"):
+            plans = _compile_ahead(args, prof, sections, workers)
         if workers > 1:
             print("compiled every program ahead of timing", flush=True)
     except BaseException:
@@ -289,53 +323,44 @@ def main(argv=None) -> int:
             "after this run's first chunk (XLA's compile-time autotuning may run short "
             "kernels on the device; no other measurement ran)"
         )
-        result["section_seconds"]["solve"] = solved["command_wall_seconds"]
-        save("solve", solved)
+        report.result["section_seconds"]["solve"] = solved["command_wall_seconds"]
+        report.save("solve", solved)
         print(f"time-to-solve: {solved.get('per_seed')}", flush=True)
+    _timed_sections(args, prof, sections, plans, report)
+    if "solve" in sections and not overlap:
+        with report.timed("solve"):
+            _solve_after(args, prof, report)
+    report.save()
+    if report.result.get("throughput"):
+        from benchmarks.plot import throughput_plot
+
+        throughput_plot(
+            report.result, os.path.join(args.out, f"{report.info['slug']}-throughput.png")
+        )
+    print(f"wrote {report.path} ({time.time() - t_start:.0f} s)", flush=True)
+    return 0
+
+
+def _timed_sections(args, prof, sections, plans, report: _Report) -> None:
+    """Throughput, training and the peers, each timed after everything has compiled."""
     if "throughput" in sections:
-        with timed("throughput"):
+        with report.timed("throughput"):
             throughput.time_built(
-                plans.pop("throughput"), prof["repeats"], lambda rows: save("throughput", rows)
+                plans.pop("throughput"),
+                prof["repeats"],
+                lambda rows: report.save("throughput", rows),
             )
     if "training" in sections:
-        with timed("training"):
+        with report.timed("training"):
             training.time_built(
                 plans.pop("training"),
                 prof["repeats"],
-                result.get("throughput", []),
-                lambda rows: save("training", rows),
+                report.result.get("throughput", []),
+                lambda rows: report.save("training", rows),
             )
     if "peers" in sections:
-        with timed("peers"):
-            peers.run_section(args.env, prof["peers"], lambda out: save("peers", dict(out)))
-    if "solve" in sections and not overlap:
-        with timed("solve"):
-            if prof["solve"] is None:
-                save("solve", cpu_solve_estimate(result, args.profile))
-            else:
-                left = args.budget_seconds - (time.time() - t_start)
-                cap = min(args.solve_seconds or prof["solve"]["max_seconds"], left - 20)
-                if cap < 60:
-                    save("solve", {"skipped": f"only {left:.0f} s of --budget_seconds left"})
-                else:
-                    print(
-                        f"time-to-solve: {prof['solve']['seeds']} seeds, cap {cap:.0f} s",
-                        flush=True,
-                    )
-                    save(
-                        "solve",
-                        solve.finish(
-                            start_solve(args.out, args.env, prof["solve"], cap, info["slug"])
-                        ),
-                    )
-                    print(f"time-to-solve: {result['solve'].get('per_seed')}", flush=True)
-    save()
-    if result.get("throughput"):
-        from benchmarks.plot import throughput_plot
-
-        throughput_plot(result, os.path.join(args.out, f"{info['slug']}-throughput.png"))
-    print(f"wrote {path} ({time.time() - t_start:.0f} s)", flush=True)
-    return 0
+        with report.timed("peers"):
+            peers.run_section(args.env, prof["peers"], lambda out: report.save("peers", dict(out)))
 
 
 if __name__ == "__main__":
