@@ -413,9 +413,8 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    p = parser()
-    args, extra = p.parse_known_args(argv)
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace, extra: list[str]) -> tuple:
+    """The mass grid; ``p.error`` on any bad flag, before anything trains."""
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.masses_per_part < 0:
@@ -424,49 +423,51 @@ def main(argv=None) -> int:
         p.error(f"--noise must be >= 0, got {args.noise}")
     if not 0 < args.grid_step <= GRID[-1] - GRID[0]:
         p.error(f"--grid_step must be in (0, {GRID[-1] - GRID[0]:.1f}] kg, got {args.grid_step}")
-    n = int(round((GRID[-1] - GRID[0]) / args.grid_step))
-    grid = tuple(round(GRID[0] + (GRID[-1] - GRID[0]) * i / n, 3) for i in range(n + 1))
     if args.run and extra:
         p.error(f"training flags {extra} given with --run (which skips training)")
     if args.run and args.resume:
         p.error("--resume continues --run_dir's training; --run skips training")
-    t_start = time.time()
-    os.makedirs(args.out, exist_ok=True)
-    run_dir = args.run
-    train_seconds = None
-    if run_dir is None:
-        run_dir = args.run_dir
-        resume = args.resume and has_checkpoint(run_dir)
-        if resume and cut_off(run_dir) is None and _only_time_limit(extra):
-            print(f"{run_dir}: its training has finished; measuring it", flush=True)
-        else:
-            from train.api import default_compile_cache, run_flags, use_compile_cache
+    n = int(round((GRID[-1] - GRID[0]) / args.grid_step))
+    return tuple(round(GRID[0] + (GRID[-1] - GRID[0]) * i / n, 3) for i in range(n + 1))
 
-            cmd = train_args(run_dir, extra, resume)
-            print("nebjax " + " ".join(cmd), flush=True)
-            use_compile_cache(default_compile_cache())  # as `nebjax train` does by default
-            flags = list(extra) if resume else [*study_flags(), *extra]
-            run_flags(flags, run_dir, resume=resume, overwrite=not resume)
-        train_seconds = time.time() - t_start
-        for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
-            if os.path.exists(os.path.join(run_dir, name)):
-                shutil.copy(os.path.join(run_dir, name), os.path.join(args.out, name))
-        step = cut_off(run_dir)
-        if args.resume and step is not None:
-            print(
-                f"training stopped by --max_seconds at step {step}: the soft limits are "
-                "measured once it finishes; run the same command again to continue it"
-            )
-            return 0
 
+def _train(args: argparse.Namespace, extra: list[str], t_start: float):
+    """Train (or resume) ``--run_dir`` in this process and copy its summary files to
+    ``--out``; the training seconds, or None where ``--max_seconds`` cut it short."""
+    run_dir = args.run_dir
+    resume = args.resume and has_checkpoint(run_dir)
+    if resume and cut_off(run_dir) is None and _only_time_limit(extra):
+        print(f"{run_dir}: its training has finished; measuring it", flush=True)
+    else:
+        from train.api import default_compile_cache, run_flags, use_compile_cache
+
+        cmd = train_args(run_dir, extra, resume)
+        print("nebjax " + " ".join(cmd), flush=True)
+        use_compile_cache(default_compile_cache())  # as `nebjax train` does by default
+        flags = list(extra) if resume else [*study_flags(), *extra]
+        run_flags(flags, run_dir, resume=resume, overwrite=not resume)
+    train_seconds = time.time() - t_start
+    for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):
+        if os.path.exists(os.path.join(run_dir, name)):
+            shutil.copy(os.path.join(run_dir, name), os.path.join(args.out, name))
+    step = cut_off(run_dir)
+    if args.resume and step is not None:
+        print(
+            f"training stopped by --max_seconds at step {step}: the soft limits are "
+            "measured once it finishes; run the same command again to continue it"
+        )
+        return None
+    return train_seconds
+
+
+def _measured(args, run_dir: str, grid: tuple) -> tuple[dict, dict, float]:
+    """The actors' push-through shares over the grid (resumable: a cut-off measurement
+    loses none), their summary and the seconds the measurement took."""
     import jax
-
-    from benchmarks.common import device_info, write_json
 
     trainer, actors, sweep, steps = load(run_dir, args.actor)
     # Before measuring: a cut-off measurement loses none.
     save_policies(args.out, actors, steps, args.actor)
-    partial = os.path.join(args.out, PARTIAL)
     digest = hashlib.sha1()
     for leaf in jax.tree.leaves(actors):
         digest.update(np.asarray(leaf).tobytes())
@@ -483,16 +484,37 @@ def main(argv=None) -> int:
         args.noise,
         grid,
         chunk=args.masses_per_part,
-        partial=partial,
+        partial=os.path.join(args.out, PARTIAL),
         tag=tag,
     )
-    measure_seconds = time.time() - t0
-    summary = summarize(result, sweep, grid)
+    return (
+        summarize(result, sweep, grid),
+        {"actor_steps": [int(x) for x in steps]},
+        time.time() - t0,
+    )
+
+
+def main(argv=None) -> int:
+    p = parser()
+    args, extra = p.parse_known_args(argv)
+    grid = _check(p, args, extra)
+    t_start = time.time()
+    os.makedirs(args.out, exist_ok=True)
+    run_dir, train_seconds = args.run, None
+    if run_dir is None:
+        run_dir = args.run_dir
+        train_seconds = _train(args, extra, t_start)
+        if train_seconds is None:
+            return 0
+
+    from benchmarks.common import device_info, write_json
+
+    summary, actor_steps, measure_seconds = _measured(args, run_dir, grid)
     out = {
         "device": device_info(),
         "run_dir": run_dir,
         "actor": args.actor,
-        "actor_steps": [int(x) for x in steps],
+        **actor_steps,
         "command": "python -m benchmarks.affordance " + " ".join(argv or sys.argv[1:]),
         "definition": "soft limit: mass on the preferred side at which the push-through share "
         "first falls below 0.5 (linear interpolation), other box 0.2 kg; see module docstring",
@@ -506,7 +528,7 @@ def main(argv=None) -> int:
         **summary,
     }
     write_json(os.path.join(args.out, "soft_limit.json"), out)
-    os.remove(partial)  # all of it is in soft_limit.json now
+    os.remove(os.path.join(args.out, PARTIAL))  # all of it is in soft_limit.json now
     plot(summary, os.path.join(args.out, "push_share.png"), grid)
     for k, s in summary["per_k"].items():
         lo = "" if s["low"] is None else f" [{s['low']:.2f}, {s['high']:.2f}]"

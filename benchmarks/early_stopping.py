@@ -359,7 +359,7 @@ def merge(p: argparse.ArgumentParser, parts: list[str], path: str, config: dict,
     return 0
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
     p.add_argument("--only", default="", help=f"comma-separated settings of {list(SETTINGS)}")
@@ -399,7 +399,11 @@ def main(argv=None) -> int:
     p.add_argument(
         "--part_seconds", type=float, default=0.0, help="stop each part after this (0: never)"
     )
-    args = p.parse_args(argv)
+    return p
+
+
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[str], list[int]]:
+    """The settings and env counts to run; ``p.error`` on any bad flag, before JAX starts."""
     names = parse_only(p, args.only, SETTINGS, "settings")
     if args.merge and args.side_by_side:
         p.error("--merge and --side_by_side exclude each other")
@@ -416,6 +420,36 @@ def main(argv=None) -> int:
             p.error(f"--eval_every ({args.eval_every}) must be a multiple of --num_envs ({n})")
         if args.buffer % n:
             p.error(f"--buffer ({args.buffer}) must be a multiple of --num_envs ({n})")
+    return names, counts
+
+
+def _setting_record(name, args, n, key, device) -> dict:
+    """Train one setting (its seeds in one program) and evaluate its snapshots."""
+    trained = train_setting(name, args, n, key)
+    t_eval = time.time()
+    ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
+    steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
+    return {
+        "device": device["device"],
+        "tank": SETTINGS[name][0],
+        "env": SETTINGS[name][1],
+        "num_envs": n,
+        "seeds": args.seeds,
+        "steps": steps,
+        "per_seed": {k: v.tolist() for k, v in ev.items()},
+        "summary": {
+            k: [mean_interval(row) for row in ev[k]] for k in ("forward_distance", "gym_return")
+        },
+        "training": trained["log"],
+        "train_seconds": trained["train_seconds"],
+        "eval_seconds": time.time() - t_eval,
+    }
+
+
+def main(argv=None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    names, counts = _check(p, args)
     path = os.path.join(args.out, "early_stopping.json")
     config = {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG}
     if args.merge:
@@ -448,26 +482,7 @@ def main(argv=None) -> int:
                 print(f"== {key}: kept from {path}", flush=True)
                 continue
             print(f"== {key} ({n} envs per run)", flush=True)
-            trained = train_setting(name, args, n, key)
-            t_eval = time.time()
-            ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
-            steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
-            doc["settings"][key] = {
-                "device": device["device"],
-                "tank": SETTINGS[name][0],
-                "env": SETTINGS[name][1],
-                "num_envs": n,
-                "seeds": args.seeds,
-                "steps": steps,
-                "per_seed": {k: v.tolist() for k, v in ev.items()},
-                "summary": {
-                    k: [mean_interval(row) for row in ev[k]]
-                    for k in ("forward_distance", "gym_return")
-                },
-                "training": trained["log"],
-                "train_seconds": trained["train_seconds"],
-                "eval_seconds": time.time() - t_eval,
-            }
+            doc["settings"][key] = _setting_record(name, args, n, key, device)
             final = doc["settings"][key]["summary"]["forward_distance"][-1]
             print(f"  {key}: final forward distance {final['mean']:.2f} m", flush=True)
             doc["wall_seconds"] = before + time.time() - t_start
