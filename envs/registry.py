@@ -151,63 +151,64 @@ def make(name: str, *, neb: bool = True, tank: Any = None, **overrides) -> Env:
     )
 
 
-def _register_builtin() -> None:
+def _reacher_spec() -> EnvSpec:
     from envs.reacher2d import Reacher2D, Reacher2DConfig
 
-    register(
-        EnvSpec(
-            name="reacher2d",
-            description="Experiment 1: 2-DOF planar reacher tracking a moving target (Ch. 4)",
-            task=Reacher2D,
-            task_config=Reacher2DConfig,
-            tank=TankConfig(
-                e0=7.0,
-                e_max=10.0,
-                feeding_coefficient=15.0,
-                braking_coefficient=1.0,
-                depletion_penalty=500.0,
-                energy_reward_weight=1.0,
-                level_reward_weight=5.0,
-                level_reference="e_max",
-            ),
-            episode_length=200,
-            obs_slots=("energy", "energy_out", "energy_in"),
-            # Near the target by mid-episode (step 100 of 200), then within 0.1 m on average.
-            success_rule=lambda c, length: ReachAndHold(
-                reach_distance=c.success_distance, reach_by=length // 2, hold_distance=0.1
-            ),
-        )
+    return EnvSpec(
+        name="reacher2d",
+        description="Experiment 1: 2-DOF planar reacher tracking a moving target (Ch. 4)",
+        task=Reacher2D,
+        task_config=Reacher2DConfig,
+        tank=TankConfig(
+            e0=7.0,
+            e_max=10.0,
+            feeding_coefficient=15.0,
+            braking_coefficient=1.0,
+            depletion_penalty=500.0,
+            energy_reward_weight=1.0,
+            level_reward_weight=5.0,
+            level_reference="e_max",
+        ),
+        episode_length=200,
+        obs_slots=("energy", "energy_out", "energy_in"),
+        # Near the target by mid-episode (step 100 of 200), then within 0.1 m on average.
+        success_rule=lambda c, length: ReachAndHold(
+            reach_distance=c.success_distance, reach_by=length // 2, hold_distance=0.1
+        ),
     )
 
+
+def _arm_spec() -> EnvSpec:
     from envs.arm1d import OBS_SLOTS as ARM1D_OBS_SLOTS
     from envs.arm1d import Arm1D, Arm1DConfig, ReachTarget
 
-    register(
-        EnvSpec(
-            name="arm1d_push",
-            description="Experiment 2: 1-DOF arm, push a box of unknown mass or go round (Ch. 5)",
-            task=Arm1D,
-            task_config=Arm1DConfig,
-            # Eq. 5.4: E_in - E_out - 0.2 D - 2 (1 - E/Emax); +500 and the end on D < 0.01.
-            tank=TankConfig(
-                e0=5.0,
-                e_max=8.0,
-                feeding_coefficient=1.5,
-                braking_coefficient=1.0,
-                depletion_penalty=500.0,
-                success_bonus=500.0,
-                energy_reward_weight=1.0,
-                level_reward_weight=2.0,
-                level_reference="e_max",
-            ),
-            episode_length=200,
-            obs_slots=ARM1D_OBS_SLOTS,
-            success_terminates=True,
-            # D below success_distance before the tank ever empties.
-            success_rule=lambda c, length: ReachTarget(success_distance=c.success_distance),
-        )
+    return EnvSpec(
+        name="arm1d_push",
+        description="Experiment 2: 1-DOF arm, push a box of unknown mass or go round (Ch. 5)",
+        task=Arm1D,
+        task_config=Arm1DConfig,
+        # Eq. 5.4: E_in - E_out - 0.2 D - 2 (1 - E/Emax); +500 and the end on D < 0.01.
+        tank=TankConfig(
+            e0=5.0,
+            e_max=8.0,
+            feeding_coefficient=1.5,
+            braking_coefficient=1.0,
+            depletion_penalty=500.0,
+            success_bonus=500.0,
+            energy_reward_weight=1.0,
+            level_reward_weight=2.0,
+            level_reference="e_max",
+        ),
+        episode_length=200,
+        obs_slots=ARM1D_OBS_SLOTS,
+        success_terminates=True,
+        # D below success_distance before the tank ever empties.
+        success_rule=lambda c, length: ReachTarget(success_distance=c.success_distance),
     )
 
+
+def _cheetah_specs() -> list[EnvSpec]:
+    """HalfCheetah in the thesis's units and in SI."""
     from envs.halfcheetah import OBS_SLOTS as CHEETAH_OBS_SLOTS
     from envs.halfcheetah import HalfCheetah, HalfCheetahConfig
     from envs.rules import ForwardProgress
@@ -235,23 +236,28 @@ def _register_builtin() -> None:
         torque_scale=1.0,
         energy_reward_weight=0.01,
     )
-    for name, tank, units in (
-        ("halfcheetah", cheetah_tank, "thesis units"),
-        ("halfcheetah_si", cheetah_si, "SI units"),
-    ):
-        register(
-            EnvSpec(
-                name=name,
-                description=f"Experiment 3: HalfCheetah, tank early stopping ({units}, Ch. 6)",
-                task=HalfCheetah,
-                task_config=HalfCheetahConfig,
-                tank=tank,
-                episode_length=1000,
-                obs_slots=CHEETAH_OBS_SLOTS,
-                success_rule=lambda c, length: ForwardProgress(),
-                eval_on_depletion="ignore",
-            )
+    return [
+        EnvSpec(
+            name=name,
+            description=f"Experiment 3: HalfCheetah, tank early stopping ({units}, Ch. 6)",
+            task=HalfCheetah,
+            task_config=HalfCheetahConfig,
+            tank=tank,
+            episode_length=1000,
+            obs_slots=CHEETAH_OBS_SLOTS,
+            success_rule=lambda c, length: ForwardProgress(),
+            eval_on_depletion="ignore",
         )
+        for name, tank, units in (
+            ("halfcheetah", cheetah_tank, "thesis units"),
+            ("halfcheetah_si", cheetah_si, "SI units"),
+        )
+    ]
+
+
+def _register_builtin() -> None:
+    for spec_ in (_reacher_spec(), _arm_spec(), *_cheetah_specs()):
+        register(spec_)
 
 
 _register_builtin()
