@@ -793,7 +793,7 @@ def report(
     return text
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nebjax reproduce", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True)
     p.add_argument("--only", default="", help=f"comma-separated items of {list(ITEMS)}")
@@ -824,9 +824,12 @@ def main(argv=None) -> int:
         help=f"only render fig4.8's video in --out from its saved {POLICY} (for a report "
         "written where MuJoCo could not render); trains nothing",
     )
-    args = p.parse_args(argv)
-    if args.render_video:
-        return _main_render(p, args)
+    return p
+
+
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list, dict, dict]:
+    """The items to run, the studies to reuse and the budget; ``p.error`` on any bad flag
+    (and on an item that waits for a training that is not there), before anything runs."""
     items = parse_only(p, args.only, ITEMS, "items")
     if not args.max_seconds >= 0:
         p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
@@ -839,8 +842,6 @@ def main(argv=None) -> int:
     for flag, folder in (("--out", args.out), ("--work", args.work)):
         if os.path.exists(folder) and not os.path.isdir(folder):
             p.error(f"{flag} {folder} is a file, not a folder")
-    os.makedirs(args.out, exist_ok=True)
-    results, unfinished = _earlier(args.out, args.work)
     training = os.path.join(args.work, "fig4.6-4.7")
     for item in ("fig4.8", "fig4.9"):
         done = os.path.exists(os.path.join(args.out, item, "result.json")) and not args.force
@@ -849,6 +850,36 @@ def main(argv=None) -> int:
                 f"{item} evaluates the fig4.6-4.7 run in --work {args.work}: "
                 "run (or finish) that first"
             )
+    return items, reuse, budget
+
+
+def _run_item(item: str, args, budget: dict, reuse: dict, training: str, fresh: bool) -> dict:
+    """One item's result (its training resumes where an earlier command left it)."""
+    out = os.path.join(args.out, item)
+    os.makedirs(out, exist_ok=True)
+    run_dir = os.path.join(args.work, item)
+    if item == "fig4.6-4.7":
+        return item_training(out, budget, run_dir, args.max_seconds, fresh)
+    if item == "fig4.8":
+        return item_tracking(out, budget, training)
+    if item == "fig4.9":
+        return item_obstacles(out, budget, training)
+    if item == "fig4.10":
+        return item_power(out, budget, run_dir, args.max_seconds, fresh)
+    if item == "table5.2":
+        return item_table52(out, budget, run_dir, args.max_seconds, fresh, reuse.get(item))
+    return item_fig62(out, budget, reuse.get(item))
+
+
+def main(argv=None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    if args.render_video:
+        return _main_render(p, args)
+    items, reuse, budget = _check(p, args)
+    os.makedirs(args.out, exist_ok=True)
+    results, unfinished = _earlier(args.out, args.work)
+    training = os.path.join(args.work, "fig4.6-4.7")
     # Device memory grows on demand, in this process (trainings, evaluations) and in the
     # study processes it starts, which need their share of the device beside it.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
@@ -866,24 +897,10 @@ def main(argv=None) -> int:
             print(f"== {item}: {unfinished[item]}", flush=True)
             continue
         print(f"== {item}", flush=True)
-        out = os.path.join(args.out, item)
-        os.makedirs(out, exist_ok=True)
         t0 = time.time()
-        run_dir = os.path.join(args.work, item)
         fresh = os.path.exists(path)  # --force: its training starts again too
         try:
-            if item == "fig4.6-4.7":
-                r = item_training(out, budget, run_dir, args.max_seconds, fresh)
-            elif item == "fig4.8":
-                r = item_tracking(out, budget, training)
-            elif item == "fig4.9":
-                r = item_obstacles(out, budget, training)
-            elif item == "fig4.10":
-                r = item_power(out, budget, run_dir, args.max_seconds, fresh)
-            elif item == "table5.2":
-                r = item_table52(out, budget, run_dir, args.max_seconds, fresh, reuse.get(item))
-            else:
-                r = item_fig62(out, budget, reuse.get(item))
+            r = _run_item(item, args, budget, reuse, training, fresh)
         except Unfinished as e:  # its training, stopped at --max_seconds
             unfinished[item] = str(e)
             report(args.out, results, device, args.budget, unfinished)
