@@ -137,6 +137,34 @@ def outcomes(trainer, actor, sweep, box_mass, key, noise: float):
     return r["success_rate"], r["positive_side_rate"]
 
 
+def _load_partial(partial: str | None, tag: str) -> dict:
+    """What an earlier, cut-off measurement of the same ``tag`` saved in ``partial``."""
+    if partial and os.path.exists(partial):
+        with np.load(partial) as f:
+            if str(f["tag"]) == tag:
+                print(f"continuing the measurement in {partial}", flush=True)
+                return {k: f[k] for k in f.files if k != "tag"}
+    return {}
+
+
+def _save_partial(partial: str | None, tag: str, done: dict) -> None:
+    if partial:
+        with open(partial + ".tmp", "wb") as f:
+            np.savez(f, tag=np.array(tag), **done)
+        os.replace(partial + ".tmp", partial)
+
+
+def _grid_box_masses(grid, side: np.ndarray, episodes: int) -> np.ndarray:
+    """``(grid, runs, episodes, 2)`` box masses: each grid mass on the run's preferred side
+    (+pi/4 for side >= 0), the other box light."""
+    masses = np.asarray(grid, np.float32)[:, None]  # (grid, 1)
+    light = np.full_like(masses, LIGHT)
+    heavy_pos = np.stack([masses, light], -1)  # (grid, 1, 2): the heavy box at +pi/4
+    heavy_neg = np.stack([light, masses], -1)
+    pair = np.where((side >= 0)[None, :, None], heavy_pos, heavy_neg)  # (grid, runs, 2)
+    return np.repeat(pair[:, :, None], episodes, axis=2).astype(np.float32)
+
+
 def measure(
     trainer,
     actors,
@@ -177,18 +205,10 @@ def measure(
     play_grid = jax.jit(jax.vmap(jax.vmap(one_run), in_axes=(None, None, 0, 0)))
     k_light, k_grid = jax.random.split(key)
     n, chunk = len(grid), min(chunk or len(grid), len(grid))
-    done = {}
-    if partial and os.path.exists(partial):
-        with np.load(partial) as f:
-            if str(f["tag"]) == tag:
-                done = {k: f[k] for k in f.files if k != "tag"}
-                print(f"continuing the measurement in {partial}", flush=True)
+    done = _load_partial(partial, tag)
 
     def save():
-        if partial:
-            with open(partial + ".tmp", "wb") as f:
-                np.savez(f, tag=np.array(tag), **done)
-            os.replace(partial + ".tmp", partial)
+        _save_partial(partial, tag, done)
 
     if "ok" not in done:
         done["ok"], done["pos"] = (
@@ -206,12 +226,7 @@ def measure(
     ok, pos = done["ok"], done["pos"]
     n_ok, n_pos = ok.sum(1), pos.sum(1)
     side = np.where(n_ok == 0, 0, np.where(2 * n_pos >= n_ok, 1, -1))
-    masses = np.asarray(grid, np.float32)[:, None]  # (grid, 1)
-    light = np.full_like(masses, LIGHT)
-    heavy_pos = np.stack([masses, light], -1)  # (grid, 1, 2): the heavy box at +pi/4
-    heavy_neg = np.stack([light, masses], -1)
-    pair = np.where((side >= 0)[None, :, None], heavy_pos, heavy_neg)  # (grid, runs, 2)
-    box_mass = np.repeat(pair[:, :, None], episodes, axis=2).astype(np.float32)
+    box_mass = _grid_box_masses(grid, side, episodes)
     keys = jax.random.split(k_grid, n * runs).reshape(n, runs, -1)
     for start in range(0, n, chunk):
         if f"ok_m{start}" in done:

@@ -53,16 +53,9 @@ def load_results(folder: str) -> list[tuple[str, dict]]:
     return sorted(out, key=lambda pr: (pr[1]["platform"] == "cpu", pr[0]))
 
 
-def device_section(path: str, r: dict) -> list[str]:
-    v = r["versions"]
-    lines = [
-        f"#### {r['device']} (`{path}`)",
-        "",
-        f"jax {v['jax']}, mujoco-mjx {v['mujoco-mjx']}, brax {v['brax']}; env `{r['env']}`; "
-        f"suite profile `{r['profile']}`; started {r['started']}.",
-        "",
-    ]
-    lines += provenance_lines(r)
+def throughput_lines(r: dict) -> list[str]:
+    """The env throughput table (env-steps/s per variant and env count)."""
+    lines = []
     rows = r.get("throughput", [])
     if not rows:
         lines += ["Env throughput: not measured on this device.", ""]
@@ -100,7 +93,12 @@ def device_section(path: str, r: dict) -> list[str]:
             _mib(mib),
         ]
         lines.append("| " + " | ".join(cells) + " |")
-    s = r.get("summary", {})
+    return lines
+
+
+def overhead_lines(s: dict) -> list[str]:
+    """The tank overhead target's verdict (from the result's summary)."""
+    lines = []
     if "overhead_target_met" in s:
         verdict = "met" if s["overhead_target_met"] else "**missed**"
         lines += [
@@ -110,7 +108,12 @@ def device_section(path: str, r: dict) -> list[str]:
             f"{s['overhead_worst_num_envs']} envs (with observation/reward augmentation: "
             f"{ratio(s.get('overhead_worst_neb_augmented_over_task'))}).",
         ]
-    train = r.get("training", [])
+    return lines
+
+
+def training_lines(train: list) -> list[str]:
+    """The training throughput table (the whole DDPG loop)."""
+    lines = []
     if train:
         lines += [
             "",
@@ -133,6 +136,24 @@ def device_section(path: str, r: dict) -> list[str]:
                 f"{ratio(t.get('ratio_to_env_throughput'))} | {t['compile_seconds']:.1f} | "
                 f"{_mib(t.get('program_bytes'))} |"
             )
+    return lines
+
+
+def device_section(path: str, r: dict) -> list[str]:
+    v = r["versions"]
+    lines = [
+        f"#### {r['device']} (`{path}`)",
+        "",
+        f"jax {v['jax']}, mujoco-mjx {v['mujoco-mjx']}, brax {v['brax']}; env `{r['env']}`; "
+        f"suite profile `{r['profile']}`; started {r['started']}.",
+        "",
+    ]
+    lines += provenance_lines(r)
+    lines += throughput_lines(r)
+    s = r.get("summary", {})
+    lines += overhead_lines(s)
+    train = r.get("training", [])
+    lines += training_lines(train)
     peaks = [
         m["peak_bytes_so_far"]
         for m in [*(v for row in r.get("throughput", []) for v in row.values()), *train]

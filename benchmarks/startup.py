@@ -19,9 +19,63 @@ import time
 T0 = time.perf_counter()
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
+
+
+class _Marks:
+    """Seconds of each named part, printed as it ends."""
+
+    def __init__(self, rec: dict):
+        self.rec = rec
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        t = time.perf_counter()
+        yield
+        self.rec[name] = round(time.perf_counter() - t, 3)
+        print(f"{name}: {self.rec[name]:.2f} s", flush=True)
+
+
+def _compile(trainer, tc, mark: _Marks):
+    """The three programs traced and compiled one after another, each part timed."""
+    import jax
+
+    with mark("init_trace_s"):
+        init_fn, init_args = trainer._init_program()
+        init = init_fn.trace(*init_args)
+    with mark("init_compile_s"):
+        init_c = init.lower().compile()
+    state_spec = trainer.state_spec(init.out_info)
+    with mark("chunk_trace_s"):
+        chunk = trainer.chunk_fn().trace(state_spec)
+    with mark("chunk_lower_s"):
+        lowered = chunk.lower()
+    with mark("chunk_compile_s"):
+        chunk_c = lowered.compile()
+    keys = trainer.eval_keys(jax.random.PRNGKey(tc.seed + 10_000))
+    evaluate_c = None
+    if tc.eval_every:
+        with mark("eval_trace_s"):
+            ev = trainer.evaluate_fn().trace(state_spec.agent.actor, keys, state_spec.sweep)
+        with mark("eval_compile_s"):
+            evaluate_c = ev.lower().compile()
+    return (lambda: init_c(*init_args)), chunk_c, evaluate_c, keys
+
+
+def _append(path: str, rec: dict) -> None:
+    """Add ``rec`` to the rows of ``path`` (written atomically)."""
+    rows = []
+    if os.path.exists(path):
+        with open(path) as f:
+            rows = json.load(f)["rows"]
+    rows.append(rec)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".tmp", "w") as f:
+        json.dump({"rows": rows}, f, indent=1)
+    os.replace(path + ".tmp", path)
 
 
 def main(argv=None) -> None:
@@ -35,12 +89,7 @@ def main(argv=None) -> None:
     )
     args, rest = p.parse_known_args(argv)
     rec = {"label": args.label, "flags": rest, "xla_flags": os.environ.get("XLA_FLAGS", "")}
-
-    def mark(name, t):
-        rec[name] = round(time.perf_counter() - t, 3)
-        print(f"{name}: {rec[name]:.2f} s", flush=True)
-
-    t = time.perf_counter()
+    mark = _Marks(rec)
     import jax
 
     from train.flags import build_configs, resolve_train_flags
@@ -58,69 +107,26 @@ def main(argv=None) -> None:
     train, learner, tank, env, _ = resolve_train_flags(rest, None, form)
     rec["recipe"] = form
     tc, lc = build_configs(train, learner, tank, env)
-    t = time.perf_counter()
-    jax.devices()
-    mark("backend_s", t)
-    t = time.perf_counter()
-    trainer = Trainer(tc, lc, tank=tank or None, env_overrides=env)
-    mark("trainer_s", t)
-
-    t = time.perf_counter()
-    init_fn, init_args = trainer._init_program()
-    init = init_fn.trace(*init_args)
-    mark("init_trace_s", t)
-    t = time.perf_counter()
-    init_c = init.lower().compile()
-    mark("init_compile_s", t)
-    state_spec = trainer.state_spec(init.out_info)
-    t = time.perf_counter()
-    chunk = trainer.chunk_fn().trace(state_spec)
-    mark("chunk_trace_s", t)
-    t = time.perf_counter()
-    lowered = chunk.lower()
-    mark("chunk_lower_s", t)
-    t = time.perf_counter()
-    chunk_c = lowered.compile()
-    mark("chunk_compile_s", t)
-    keys = trainer.eval_keys(jax.random.PRNGKey(tc.seed + 10_000))
-    evaluate_c = None
-    if tc.eval_every:
-        t = time.perf_counter()
-        ev = trainer.evaluate_fn().trace(state_spec.agent.actor, keys, state_spec.sweep)
-        mark("eval_trace_s", t)
-        t = time.perf_counter()
-        evaluate_c = ev.lower().compile()
-        mark("eval_compile_s", t)
-    t = time.perf_counter()
-    state = trainer.shard(init_c(*init_args))
-    jax.block_until_ready(state)
-    mark("init_run_s", t)
-    t = time.perf_counter()
-    state, stats = chunk_c(state)
-    jax.block_until_ready(stats)
-    mark("first_chunk_s", t)
-    t = time.perf_counter()
-    state, stats = chunk_c(state)
-    jax.block_until_ready(stats)
-    mark("second_chunk_s", t)
+    with mark("backend_s"):
+        jax.devices()
+    with mark("trainer_s"):
+        trainer = Trainer(tc, lc, tank=tank or None, env_overrides=env)
+    init, chunk_c, evaluate_c, keys = _compile(trainer, tc, mark)
+    with mark("init_run_s"):
+        state = jax.block_until_ready(trainer.shard(init()))
+    for name in ("first_chunk_s", "second_chunk_s"):
+        with mark(name):
+            state, stats = chunk_c(state)
+            jax.block_until_ready(stats)
     rec["iterations_per_chunk"] = tc.iterations_per_chunk
     rec["ms_per_iteration"] = 1e3 * rec["second_chunk_s"] / tc.iterations_per_chunk
     if evaluate_c is not None:
-        t = time.perf_counter()
-        jax.block_until_ready(evaluate_c(state.agent.actor, keys, state.sweep))
-        mark("eval_run_s", t)
+        with mark("eval_run_s"):
+            jax.block_until_ready(evaluate_c(state.agent.actor, keys, state.sweep))
     rec["total_s"] = round(time.perf_counter() - T0, 3)
     rec["device"] = jax.devices()[0].device_kind
     print(json.dumps(rec), flush=True)
-    rows = []
-    if os.path.exists(args.out):
-        with open(args.out) as f:
-            rows = json.load(f)["rows"]
-    rows.append(rec)
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out + ".tmp", "w") as f:
-        json.dump({"rows": rows}, f, indent=1)
-    os.replace(args.out + ".tmp", args.out)
+    _append(args.out, rec)
 
 
 if __name__ == "__main__":

@@ -145,6 +145,12 @@ class TankConfig:
         ``braking_coefficient`` that is scalar or ``(num_actuators,)``. Fields holding tracers
         are skipped: they were validated before tracing.
         """
+        self._check_settings()
+        self._check_relations(self._numeric_values(num_actuators, check_shapes))
+        return self
+
+    def _check_settings(self) -> None:
+        """The static (non-leaf) settings: names from their lists, a hashable feeding."""
         if self.mode not in MODES:
             raise ValueError(f"TankConfig.mode must be one of {MODES}, got {self.mode!r}")
         if self.level_reference not in ("e_max", "e0"):
@@ -175,6 +181,10 @@ class TankConfig:
             hash(self.feeding)
         except TypeError as e:
             raise ValueError("TankConfig.feeding must be hashable (a frozen dataclass)") from e
+
+    def _numeric_values(self, num_actuators: int | None, check_shapes: bool) -> dict:
+        """Each concrete numeric field as a float64 array, checked for NaN, infinity (but
+        ``e_max``) and, with ``check_shapes``, its shape."""
         values = {}
         for f in dataclasses.fields(self):
             if f.name in STATIC_FIELDS:
@@ -201,6 +211,10 @@ class TankConfig:
             if f.name != "e_max" and np.isinf(a).any():
                 raise ValueError(f"TankConfig.{f.name} must be finite, got {v}")
             values[f.name] = a
+        return values
+
+    def _check_relations(self, values: dict) -> None:
+        """Signs, ``e0 < e_max``, and the settings an infinite ``e_max`` rules out."""
         e0, e_max = values.get("e0"), values.get("e_max")
         if e0 is not None and (e0 <= 0).any():
             raise ValueError(f"TankConfig.e0 must be > 0, got {e0}")
@@ -229,7 +243,6 @@ class TankConfig:
                     "TankConfig.level_reference is 'e_max' but e_max is inf: the level penalty "
                     "-c(1 - E/Emax) is constant; use level_reference='e0'"
                 )
-        return self
 
 
 # The fields that are not pytree leaves (hashable settings, not swept by vmap).

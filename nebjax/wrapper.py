@@ -309,12 +309,11 @@ class NEBWrapper(Wrapper):
             metrics[f"reward/{term}"] = jnp.zeros(())
         return state.replace(obs=self.observe(state.obs, tank), info=info, metrics=metrics)
 
-    def step(self, state: State, action: jax.Array) -> State:
-        self._check_passivity()
-        c = self.tank
-        tank: TankState = state.info["tank"]
-        finite = jnp.isfinite(action)
-        command = jnp.where(finite, action, 0.0)
+    def _passive_step(self, state: State, command: jax.Array, finite: jax.Array):
+        """The env's step under the passivity layer (threshold or lookahead; none while
+        metering) and the tank's accounting of it: the next state, potential and tank, and
+        the scale the action was given (0 once decoupled)."""
+        c, tank = self.tank, state.info["tank"]
         q_prev = self._q(state)
         potential_prev = state.info["tank_potential"]
         if c.passivity == "lookahead":
@@ -335,20 +334,20 @@ class NEBWrapper(Wrapper):
             return (nstate, potential_next, new_tank), jnp.sum(new_tank.energy_out, axis=-1)
 
         if self._metering:  # the tank only accounts: the action goes through as given
-            (nstate, potential_next, new_tank), _ = simulate(command)
-            scale = jnp.ones(())
-        elif c.passivity == "lookahead":
+            out, _ = simulate(command)
+            return (*out, jnp.ones(()))
+        if c.passivity == "lookahead":
             base = jnp.clip(command, self.ctrl_low, self.ctrl_high)
-            scale, (nstate, potential_next, new_tank) = lookahead_passivity(
-                simulate, command, tank.energy, scale_base=base
-            )
-        else:
-            (nstate, potential_next, new_tank), _ = simulate(passivity_layer(command, tank.energy))
-            scale = jnp.where(is_empty(tank.energy), 0.0, 1.0)
-        depleted = new_tank.depleted
+            scale, out = lookahead_passivity(simulate, command, tank.energy, scale_base=base)
+            return (*out, scale)
+        out, _ = simulate(passivity_layer(command, tank.energy))
+        return (*out, jnp.where(is_empty(tank.energy), 0.0, 1.0))
 
+    def _reward_terms(self, tank: TankState, new_tank: TankState):
+        """A step's tank reward terms, each zero where unused: energy, level and tank (the
+        weighted terms of Eqs. 4.6, 5.4 and 6.3), and the homeostatic reward (``reward="hrl"``)."""
+        c = self.tank
         zero = jnp.zeros((), jnp.float32)
-        r_energy = r_level = r_tank = r_hrl = zero
         if c.reward == "hrl":
             r_hrl = homeostatic_reward(
                 self.internal_state(tank),
@@ -357,17 +356,26 @@ class NEBWrapper(Wrapper):
                 c.hrl_n,
                 c.hrl_m,
             ).astype(jnp.float32)
-        else:
-            r_energy = c.energy_reward_weight * energy_reward(
-                new_tank.energy_in, new_tank.energy_out
-            )
-            ref = c.e_max if c.level_reference == "e_max" else c.e0
-            r_level = level_penalty(new_tank.energy, ref, c.level_reward_weight)
-            r_tank = jnp.where(
-                c.tank_reward_weight != 0,
-                c.tank_reward_weight * tank_reward(new_tank.energy, c.e_max),
-                0.0,
-            )
+            return zero, zero, zero, r_hrl
+        r_energy = c.energy_reward_weight * energy_reward(new_tank.energy_in, new_tank.energy_out)
+        ref = c.e_max if c.level_reference == "e_max" else c.e0
+        r_level = level_penalty(new_tank.energy, ref, c.level_reward_weight)
+        r_tank = jnp.where(
+            c.tank_reward_weight != 0,
+            c.tank_reward_weight * tank_reward(new_tank.energy, c.e_max),
+            0.0,
+        )
+        return r_energy, r_level, r_tank, zero
+
+    def step(self, state: State, action: jax.Array) -> State:
+        self._check_passivity()
+        c = self.tank
+        tank: TankState = state.info["tank"]
+        finite = jnp.isfinite(action)
+        command = jnp.where(finite, action, 0.0)
+        nstate, potential_next, new_tank, scale = self._passive_step(state, command, finite)
+        depleted = new_tank.depleted
+        r_energy, r_level, r_tank, r_hrl = self._reward_terms(tank, new_tank)
         # The penalty is paid once, on the step that empties the tank.
         r_depletion = jnp.where(
             depleted & ~tank.depleted, -jnp.asarray(c.depletion_penalty, jnp.float32), 0.0

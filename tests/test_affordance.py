@@ -190,16 +190,26 @@ def test_resume_of_a_finished_training_measures_it_without_starting_the_training
     ]
 
 
-STUDY_CONFIG = "benchmarks/results/reproduce-h200/table5.2-training/config.json"  # 12 runs
+def _write_study_config(folder) -> None:
+    """The ``config.json`` of a Table 5.2 training: the arm's recipe, 4 seeds x K of 1.5, 2.0
+    and 2.5 (12 runs), written as ``nebjax train`` writes it."""
+    import train
+    from train.api import atomic_json
+
+    cfg = train.config(
+        "arm1d_push",
+        recipe="accelerator",
+        train={"seeds": 4, "sweep": "k=1.5,2.0,2.5", "num_envs": 64, "total_steps": 12_800},
+    )
+    atomic_json(str(folder / "config.json"), cfg.record())
 
 
 def test_the_policies_file_lets_a_run_be_measured_without_its_checkpoint(tmp_path):
     """``save_policies`` writes the measured actors and their steps beside the study's
     ``config.json``; ``load`` of that folder (``--run OUT``) returns them, and refuses a file
     of other shapes or of the other kind of actor (best or final)."""
-    import shutil
 
-    shutil.copy(STUDY_CONFIG, tmp_path / "config.json")
+    _write_study_config(tmp_path)
     like = Trainer.from_run(str(tmp_path)).params_like()["actor"]
     rng = np.random.default_rng(0)
     actors = jax.tree.map(lambda x: rng.normal(size=x.shape).astype(x.dtype), like)
@@ -223,11 +233,10 @@ def test_the_best_actors_come_from_the_training_folder_where_it_has_its_checkpoi
     """``--actor best`` (the default) in the training's folder reads the trainer's
     ``best_actor.msgpack``, each run's actor with its own step; without the file it says so
     and names ``--actor final``."""
-    import shutil
 
     from train import params
 
-    shutil.copy(STUDY_CONFIG, tmp_path / "config.json")
+    _write_study_config(tmp_path)
     (tmp_path / "checkpoints" / "4096000").mkdir(parents=True)
     like = Trainer.from_run(str(tmp_path)).params_like()["actor"]
     with pytest.raises(SystemExit, match="no best_actor.msgpack.*--actor final"):
