@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pathlib
 
 import pytest
 
@@ -72,66 +73,165 @@ def test_max_seconds_must_not_be_negative(tmp_path):
         main(["reproduce", "--out", str(tmp_path), "--max_seconds", "-1"])
 
 
-STUDY = "benchmarks/results/halfcheetah-fig6.2-h200"  # a committed full-budget Fig. 6.2 study
+def _fig62_study(folder) -> str:
+    """A Fig. 6.2 study folder as ``benchmarks.early_stopping`` writes it with the full
+    budget's flags: the tank and no-tank settings, 8 seeds, three snapshots of made-up
+    forward distances (the tank's about 1 m ahead at the end)."""
+    import numpy as np
+
+    from benchmarks import early_stopping
+    from benchmarks.common import mean_interval, write_json
+
+    args = early_stopping._parser().parse_args(["--out", str(folder)])
+    config = {k: v for k, v in vars(args).items() if k not in early_stopping._NOT_CONFIG}
+    device = {"device": "NVIDIA H200", "slug": "h200", "platform": "gpu", "device_count": 1}
+    steps = [0, args.total_steps // 2, args.total_steps]
+    rng = np.random.default_rng(0)
+    doc = {"device": device, "started": "2026-12-01T00:00:00Z", "config": config, "settings": {}}
+    for name, ahead in (("tank", 1.0), ("no_tank", 0.0)):
+        per_seed = {
+            k: (rng.normal(size=(len(steps), args.seeds)) + np.arange(len(steps))[:, None] * ahead)
+            for k in ("forward_distance", "gym_return", "depleted_rate")
+        }
+        doc["settings"][name] = {
+            "device": device["device"],
+            "tank": early_stopping.SETTINGS[name][0],
+            "env": early_stopping.SETTINGS[name][1],
+            "num_envs": int(args.num_envs),
+            "seeds": args.seeds,
+            "steps": steps,
+            "per_seed": {k: v.tolist() for k, v in per_seed.items()},
+            "summary": {
+                k: [mean_interval(row) for row in per_seed[k]]
+                for k in ("forward_distance", "gym_return")
+            },
+            "training": [],
+            "train_seconds": 1.0,
+            "eval_seconds": 1.0,
+        }
+    early_stopping.compare(doc, [int(args.num_envs)])
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(str(folder / "early_stopping.json"), doc)
+    return str(folder)
 
 
-def test_reuse_builds_fig62_from_a_study_run_before_and_names_it(tmp_path):
+@pytest.fixture
+def study(tmp_path):
+    return _fig62_study(tmp_path / "fig62-study")
+
+
+def test_reuse_builds_fig62_from_a_study_run_before_and_names_it(tmp_path, study):
+    out = tmp_path / "out"
     assert (
-        main(
-            ["reproduce", "--out", str(tmp_path), "--only", "fig6.2", "--reuse"]
-            + [f"fig6.2={STUDY}"]
-        )
+        main(["reproduce", "--out", str(out), "--only", "fig6.2", "--reuse", f"fig6.2={study}"])
         == 0
     )
-    result = json.loads((tmp_path / "fig6.2" / "result.json").read_text())
-    study = json.loads(open(f"{STUDY}/early_stopping.json").read())
-    assert result["reused"]["from"] == STUDY
-    assert result["device"] == study["device"]  # the study's device, not this machine's
-    d = study["final_difference_tank_minus_no_tank"]["forward_distance"]
-    assert f"{d['difference']:.2f} m" in result["value"]
-    assert (tmp_path / "fig6.2" / "fig6.2.png").exists()
-    assert f"| {study['device']['device']} |" in (tmp_path / "report.md").read_text()
+    result = json.loads((out / "fig6.2" / "result.json").read_text())
+    doc = json.loads(open(f"{study}/early_stopping.json").read())
+    assert result["reused"]["from"] == study
+    assert result["device"] == doc["device"]  # the study's device, not this machine's
+    d = doc["final_difference_tank_minus_no_tank"]["forward_distance"]
+    assert d["difference"] > 1.0 and f"{d['difference']:.2f} m" in result["value"]
+    assert result["verdict"] == "reproduced"  # the tank's made-up 2 m lead, 8 seeds
+    assert (out / "fig6.2" / "fig6.2.png").exists()
+    assert f"| {doc['device']['device']} |" in (out / "report.md").read_text()
 
 
 @pytest.mark.parametrize(
     "reuse",
-    ["fig6.2", f"table5.2={STUDY}", "fig6.2=/nowhere", f"fig6.2={STUDY},fig6.2={STUDY}"],
+    ["fig6.2", "table5.2={S}", "fig6.2=/nowhere", "fig6.2={S},fig6.2={S}"],
 )
-def test_reuse_refuses_what_it_cannot_reuse(tmp_path, reuse):
+def test_reuse_refuses_what_it_cannot_reuse(tmp_path, study, reuse):
+    out = tmp_path / "out"
     with pytest.raises(SystemExit):
-        main(["reproduce", "--out", str(tmp_path), "--only", "fig6.2", "--reuse", reuse])
+        main(["reproduce", "--out", str(out), "--only", "fig6.2", "--reuse", reuse.format(S=study)])
+    assert not (out / "fig6.2" / "result.json").exists()
 
 
-def test_reuse_refuses_a_study_run_with_other_flags(tmp_path):
+def test_reuse_refuses_a_study_run_with_other_flags(tmp_path, study):
     """The smoke budget's flags are not the study's: the merge's check refuses it."""
-    argv = ["reproduce", "--out", str(tmp_path), "--only", "fig6.2", "--budget", "smoke"]
+    out = tmp_path / "out"
+    argv = ["reproduce", "--out", str(out), "--only", "fig6.2", "--budget", "smoke"]
     with pytest.raises(SystemExit):
-        main([*argv, "--reuse", f"fig6.2={STUDY}"])
-    assert not (tmp_path / "fig6.2" / "result.json").exists()
+        main([*argv, "--reuse", f"fig6.2={study}"])
+    assert not (out / "fig6.2" / "result.json").exists()
 
 
-TABLE52 = "benchmarks/results/table5.2-fast-h100"  # a committed study with the recipe's training
+def _table52_study(folder) -> str:
+    """A Table 5.2 study folder as ``benchmarks.affordance`` leaves it after the full
+    budget's training and measurement: the training's ``config.json`` (the recipe under the
+    item's flags) and ``metrics.jsonl`` up to its last step, and a ``soft_limit.json`` of
+    made-up push shares (each K's limit near the thesis's)."""
+    import numpy as np
+
+    from benchmarks import affordance
+    from benchmarks.common import write_json
+    from train.api import RunConfig, atomic_json
+    from train.flags import build_configs, resolve_train_flags
+
+    budget = reproduce.BUDGETS["full"]
+    cmd = affordance.train_args("unused", budget["table5.2"])[1:]
+    at = cmd.index("--out")  # the run's folder and --overwrite: not settings
+    t, lr, tk, e, notes = resolve_train_flags(cmd[:at] + cmd[at + 3 :], None, "accelerator")
+    cfg = RunConfig(*build_configs(t, lr, tk, e), tk, e, "accelerator", tuple(notes))
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_json(str(folder / "config.json"), cfg.record())
+    total, every = cfg.train.total_steps, cfg.train.log_every
+    with open(folder / "metrics.jsonl", "w") as f:
+        for step in range(every, total + 1, every):
+            f.write(json.dumps({"step": step, "wall_time": step / total * 400.0}) + "\n")
+    grid = affordance.GRID
+    ks = list(affordance.THESIS_LIMITS)
+    runs = len(ks) * 4
+    sweep = np.repeat(ks, 4)
+    # each K's four runs spread about the thesis's limit
+    limits = np.asarray([affordance.THESIS_LIMITS[k] for k in sweep]) + np.tile(
+        [-0.13, -0.04, 0.05, 0.16], len(ks)
+    )
+    push = np.clip(0.5 + (limits[:, None] - np.asarray(grid)[None]) / 2, 0.0, 1.0)
+    result = {
+        "light_success": np.ones(runs),
+        "light_positive": np.ones(runs),
+        "side": np.ones(runs, int),
+        "push": push,
+        "round": 1.0 - push,
+        "fail": np.zeros_like(push),
+    }
+    argv = ["--out", str(folder), "--run_dir", str(folder), *budget["table5.2_measure"]]
+    write_json(
+        str(folder / "soft_limit.json"),
+        {
+            "device": {"device": "NVIDIA H100 80GB HBM3", "slug": "h100"},
+            "run_dir": str(folder),
+            "actor": "best",
+            "actor_steps": [total] * runs,
+            "command": "python -m benchmarks.affordance " + " ".join(argv),
+            "train_seconds": 400.0,
+            "measure_seconds": 10.0,
+            **affordance.summarize(result, sweep, grid),
+        },
+    )
+    return str(folder)
 
 
-def test_reuse_builds_table52_from_a_study_with_the_recipes_training(tmp_path):
-    argv = ["reproduce", "--out", str(tmp_path), "--only", "table5.2"]
-    assert main([*argv, "--reuse", f"table5.2={TABLE52}"]) == 0
-    result = json.loads((tmp_path / "table5.2" / "result.json").read_text())
-    study = json.loads(open(f"{TABLE52}/soft_limit.json").read())
-    assert result["reused"]["from"] == TABLE52
+@pytest.fixture
+def table52(tmp_path):
+    return _table52_study(tmp_path / "table52-study")
+
+
+def test_reuse_builds_table52_from_a_study_with_the_recipes_training(tmp_path, table52):
+    out = tmp_path / "out"
+    argv = ["reproduce", "--out", str(out), "--only", "table5.2"]
+    assert main([*argv, "--reuse", f"table5.2={table52}"]) == 0
+    result = json.loads((out / "table5.2" / "result.json").read_text())
+    study = json.loads(open(f"{table52}/soft_limit.json").read())
+    assert result["reused"]["from"] == table52
     assert result["device"] == study["device"]  # the measurement's device
     for k, v in study["per_k"].items():
         assert f"K={k}: {v['mean']:.2f}" in result["value"]
+    assert result["reused"]["training_last_wall_seconds"] == 400.0
     for name in result["files"]:
-        assert (tmp_path / "table5.2" / name).exists(), name
-
-
-def _study_copy(tmp_path):
-    copy = tmp_path / "study"
-    copy.mkdir()
-    for name in ("soft_limit.json", "config.json", "metrics.jsonl"):
-        (copy / name).write_text(open(f"{TABLE52}/{name}").read())
-    return copy
+        assert (out / "table5.2" / name).exists(), name
 
 
 def _edit_json(path, edit):
@@ -153,17 +253,17 @@ def _edit_json(path, edit):
         ),
         (
             lambda d: (d / "metrics.jsonl").write_text(
-                "".join(open(f"{TABLE52}/metrics.jsonl").readlines()[:5])
+                "".join((d / "metrics.jsonl").read_text().splitlines(True)[:5])
             ),
             "stopped at step",
         ),
         (lambda d: (d / "config.json").unlink(), "no config.json"),
     ],
 )
-def test_reuse_refuses_a_table52_study_unlike_the_item(tmp_path, capsys, change, named):
+def test_reuse_refuses_a_table52_study_unlike_the_item(tmp_path, capsys, table52, change, named):
     """Any training setting, the measurement's settings, an unfinished training: refused by
-    name before anything runs; the unchanged copy is accepted."""
-    study = _study_copy(tmp_path)
+    name before anything runs; the unchanged study is accepted."""
+    study = pathlib.Path(table52)
     assert reproduce.check_table52_reuse(str(study), reproduce.BUDGETS["full"]) is None
     change(study)
     argv = ["reproduce", "--out", str(tmp_path / "out"), "--only", "table5.2"]
