@@ -220,7 +220,7 @@ def iteration_breakdown(trainer, trace_dir: str) -> dict:
     }
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--env", default="reacher2d")
@@ -243,13 +243,11 @@ def main(argv=None) -> int:
         action="store_true",
         help="leave XLA's GPU command buffers on (their kernels are then not in the trace)",
     )
-    args = p.parse_args(argv)
-    if not args.keep_command_buffers:
-        # On a GPU XLA replays loop bodies as CUDA graphs, whose kernels a trace does not
-        # attribute to HLO ops (an H100 trace attributed 10% of a chunk's time). Set before JAX
-        # starts its backend; the CPU ignores the flag.
-        flags = os.environ.get("XLA_FLAGS", "")
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_enable_command_buffer=".strip()
+    return p
+
+
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list, dict]:
+    """The batch sizes and learner overrides; ``p.error`` on any bad flag."""
     try:
         batches = [int(b) for b in args.batch_sizes.split(",") if b]
         overrides = {}
@@ -263,6 +261,39 @@ def main(argv=None) -> int:
     for name in ("num_envs", "iterations", "updates", "repeats"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1")
+    return batches, overrides
+
+
+def _print_breakdown(b: dict) -> None:
+    """The phases' shares, with a warning where the trace does not cover the chunk."""
+    print(
+        f"iteration breakdown ({b['chunk_wall_seconds']:.2f} s wall, {b['op_seconds']:.2f} s ops):"
+    )
+    for k, v in sorted(b["phase_share"].items(), key=lambda kv: -kv[1]):
+        print(f"  {k:14s} {100 * v:5.1f}%")
+    if b["trace_span_seconds"] < 0.8 * b["traced_wall_seconds"]:
+        print(
+            f"warning: the trace's ops span {b['trace_span_seconds']:.2f} s of the traced "
+            f"chunk's {b['traced_wall_seconds']:.2f} s: the profiler dropped events (it keeps "
+            "a bounded number); the shares above describe only the start. Lower --iterations"
+        )
+    elif b["attributed_over_wall"] < 0.5:
+        print(
+            f"warning: the trace's ops cover {100 * b['attributed_over_wall']:.0f}% of the "
+            "chunk's wall-clock; the shares above describe only those ops"
+        )
+
+
+def main(argv=None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    if not args.keep_command_buffers:
+        # On a GPU XLA replays loop bodies as CUDA graphs, whose kernels a trace does not
+        # attribute to HLO ops (an H100 trace attributed 10% of a chunk's time). Set before JAX
+        # starts its backend; the CPU ignores the flag.
+        flags = os.environ.get("XLA_FLAGS", "")
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_enable_command_buffer=".strip()
+    batches, overrides = _check(p, args)
     trainer = make_trainer(args.env, args.num_envs, args.iterations, args.recipe, **overrides)
     result = {
         "device": device_info(),
@@ -282,22 +313,7 @@ def main(argv=None) -> int:
         write_json(args.out, result)
     result["breakdown"] = iteration_breakdown(trainer, args.trace_dir)
     b = result["breakdown"]
-    print(
-        f"iteration breakdown ({b['chunk_wall_seconds']:.2f} s wall, {b['op_seconds']:.2f} s ops):"
-    )
-    for k, v in sorted(b["phase_share"].items(), key=lambda kv: -kv[1]):
-        print(f"  {k:14s} {100 * v:5.1f}%")
-    if b["trace_span_seconds"] < 0.8 * b["traced_wall_seconds"]:
-        print(
-            f"warning: the trace's ops span {b['trace_span_seconds']:.2f} s of the traced "
-            f"chunk's {b['traced_wall_seconds']:.2f} s: the profiler dropped events (it keeps "
-            "a bounded number); the shares above describe only the start. Lower --iterations"
-        )
-    elif b["attributed_over_wall"] < 0.5:
-        print(
-            f"warning: the trace's ops cover {100 * b['attributed_over_wall']:.0f}% of the "
-            "chunk's wall-clock; the shares above describe only those ops"
-        )
+    _print_breakdown(b)
     write_json(args.out, result)
     return 0
 

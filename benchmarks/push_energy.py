@@ -92,7 +92,7 @@ def measure(trainer, actors, sweep, sides, masses, episodes: int, noise: float, 
     return {k: v.astype(np.float64).mean(2).T for k, v in means.items()}  # (runs, masses)
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--run", required=True, help="a benchmarks.affordance --out folder")
     p.add_argument("--out", required=True, help="the JSON file to write")
@@ -104,7 +104,11 @@ def main(argv=None) -> int:
     p.add_argument("--noise", type=float, default=0.05, help="action noise std, as the study")
     p.add_argument("--actor", choices=("best", "final"), default="best")
     p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args(argv)
+    return p
+
+
+def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list, list]:
+    """The masses and each run's side; ``p.error`` on any bad flag, before JAX starts."""
     try:
         masses = [float(x) for x in args.masses.split(",") if x]
     except ValueError:
@@ -129,7 +133,13 @@ def main(argv=None) -> int:
         p.error(f"--sides must be +1, -1 or 0 (no side: skipped), got {sides}")
     if not any(sides):
         p.error("--sides: no run has a preferred side (all 0), so there is nothing to play")
+    return masses, sides
 
+
+def main(argv=None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    masses, sides = _check(p, args)
     import jax
 
     from benchmarks.common import device_info, write_json

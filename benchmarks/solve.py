@@ -50,35 +50,22 @@ def start(
     fixes the median)."""
     # The run (its checkpoints are large) goes to a scratch folder; its logs are copied out.
     run_dir = tempfile.mkdtemp(prefix=f"nebjax-solve-{env}-")
-    cmd = [
-        sys.executable,
-        "-m",
-        "train.cli",
-        "train",
-        "--env",
-        env,
-        "--seeds",
-        str(seeds),
-        "--eval_every",
-        str(eval_every),
-        "--checkpoint_every",
-        "0",
-        "--stop_when_solved",
-        "true",
-        # Stop once the median is known: more than half of the seeds solved.
-        "--solved_seeds",
-        str(seeds // 2 + 1 if solved_seeds is None else solved_seeds),
-        "--max_seconds",
-        str(max_seconds),
-        "--total_steps",
-        str(total_steps),
-        "--out",
-        run_dir,
-        "--quiet",
-        "--compile_cache",  # every program compiled: the time to solve of a first run
-        "off",
-        *extra,
-    ]
+    # Stop once the median is known: more than half of the seeds solved.
+    solved = seeds // 2 + 1 if solved_seeds is None else solved_seeds
+    flags = {
+        "--env": env,
+        "--seeds": seeds,
+        "--eval_every": eval_every,
+        "--checkpoint_every": 0,
+        "--stop_when_solved": "true",
+        "--solved_seeds": solved,
+        "--max_seconds": max_seconds,
+        "--total_steps": total_steps,
+        "--out": run_dir,
+        "--compile_cache": "off",  # every program compiled: the time to solve of a first run
+    }
+    cmd = [sys.executable, "-m", "train.cli", "train", "--quiet"]
+    cmd += [str(x) for pair in flags.items() for x in pair] + list(extra)
     log = tempfile.TemporaryFile("w+")
     t0 = time.time()
     # Its own process: the time counts from a command's start (imports, compiles included),

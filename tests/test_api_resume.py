@@ -107,7 +107,10 @@ def test_a_run_folder_has_one_writer(tmp_path):
     )
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
-        assert holder.stdout.readline().strip() == "held"
+        line = ""
+        while line not in ("held", None):  # past MJX's import notice, if it prints one
+            line = holder.stdout.readline().strip() or (None if holder.poll() is not None else "")
+        assert line == "held"
         for kw in ({"resume": True}, {"overwrite": True}):
             with pytest.raises(train.ConfigError, match=rf"another process \(pid {holder.pid}\)"):
                 train.run(_config(32), out, **kw)

@@ -45,8 +45,13 @@ FLAGS = [
     "--quiet",
 ]
 TIMING = ("wall_time", "chunk_seconds", "env_steps_per_second", "eval_wall_time")
-# The toy task registers itself when its module is imported: the sitting imports it first.
-CMD = [sys.executable, "-c", "import toy_env, sys; from train.cli import main; sys.exit(main())"]
+# The toy task registers itself when its module is imported: the sitting imports it after the
+# command line (whose import sets the process up before MuJoCo comes in) and before it runs.
+CMD = [
+    sys.executable,
+    "-c",
+    "import sys; from train.cli import main; import toy_env; sys.exit(main())",
+]
 
 
 def _start(args, env):

@@ -255,6 +255,22 @@ class _Compiling:
         return self._future.result()(*args)
 
 
+def _episode_stats(nstate, done, truncated, episode_return) -> dict:
+    """One iteration's sums over the episodes that ended in it (summed again per chunk)."""
+    m = nstate.metrics
+    length = nstate.info["episode_metrics"]["length"]
+    return {
+        "episodes": jnp.sum(done),
+        "return_sum": jnp.sum(done * episode_return),
+        "length_sum": jnp.sum(done * length),
+        "depleted": jnp.sum(done * m["tank/depleted"]),
+        "truncated": jnp.sum(truncated),
+        "episode_energy_out_sum": jnp.sum(done * m["tank/episode_energy_out"]),
+        "episode_max_energy_sum": jnp.sum(done * m["tank/episode_max_energy"]),
+        "max_energy": jnp.max(m["tank/energy"]),
+    }
+
+
 class Trainer:
     """Builds the pure functions of one training run; holds no mutable state."""
 
@@ -629,18 +645,7 @@ class Trainer:
             buffer = buffer_insert(ls.buffer, transition)
 
         episode_return = ls.episode_return + nstate.reward
-        m = nstate.metrics
-        length = nstate.info["episode_metrics"]["length"]
-        stats = {
-            "episodes": jnp.sum(done),
-            "return_sum": jnp.sum(done * episode_return),
-            "length_sum": jnp.sum(done * length),
-            "depleted": jnp.sum(done * m["tank/depleted"]),
-            "truncated": jnp.sum(truncated),
-            "episode_energy_out_sum": jnp.sum(done * m["tank/episode_energy_out"]),
-            "episode_max_energy_sum": jnp.sum(done * m["tank/episode_max_energy"]),
-            "max_energy": jnp.max(m["tank/energy"]),
-        }
+        stats = _episode_stats(nstate, done, truncated, episode_return)
         episode_return = episode_return * (1.0 - done)
 
         learn = (ls.iteration + 1 >= self.learner.warmup_steps) & (
