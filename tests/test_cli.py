@@ -354,3 +354,45 @@ def test_an_error_found_by_the_trainer_leaves_the_out_folder_as_it_was(tmp_path)
     with pytest.raises(SystemExit, match="needs --learner.buffer_capacity"):
         cli.main([*argv, "--out", str(tmp_path / "run"), "--overwrite"])
     assert (tmp_path / "run" / "checkpoints" / "96").exists()  # --overwrite deleted nothing
+
+
+def _fits(value, hint) -> bool:
+    """Whether ``value`` is of the dataclass field's annotated type (the kinds recipes use)."""
+    import typing
+
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if origin is tuple:
+        return isinstance(value, tuple) and all(_fits(v, args[0]) for v in value)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        return any(_fits(value, a) for a in args)
+    return isinstance(value, hint)
+
+
+def test_every_recipe_names_real_fields_with_values_of_their_types():
+    """A recipe is a typed value: each name is a field of TrainConfig, LearnerConfig or the
+    task's config, each value of that field's type; a misspelt name or a wrong type fails
+    here, not in a user's run."""
+    import typing
+
+    import envs
+    from train.ddpg import LearnerConfig
+    from train.recipes import THESIS_RECIPES, Recipe
+
+    seen = 0
+    for table in (RECIPES, CPU_RECIPES, THESIS_RECIPES):
+        for env_name, r in table.items():
+            assert isinstance(r, Recipe)
+            task = envs.spec(env_name).task_config
+            for group, cls in (("train", TrainConfig), ("learner", LearnerConfig), ("env", task)):
+                hints = typing.get_type_hints(cls)
+                for name, value in r[group].items():
+                    assert name in hints, f"{env_name} recipe: {group}.{name} is not a field"
+                    assert _fits(value, hints[name]), (env_name, group, name, value, hints[name])
+                    seen += 1
+    assert seen > 40
+    with pytest.raises(TypeError):  # read-only: a recipe is not changed by a run
+        RECIPES["reacher2d"].train["num_envs"] = 8

@@ -13,17 +13,49 @@ A recipe has an accelerator form and, for some tasks, CPU values that replace pa
 
 from __future__ import annotations
 
+import dataclasses
 import os
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any, ClassVar
 
-# The reacher's accelerator recipe: eight gradient steps of 8,192 per iteration of 1024 envs
-# (64 samples per env step), 256-256 networks with LayerNorm, Adam 1e-3, gamma 0.97, 3-step
-# returns, tau 0.05, rewards x0.1, noise 0.2 -> 0.05 over 1,000 iterations and spread over
-# the envs; trained on the "fast" physics and evaluated on the budgeted "default" physics.
-# Measured on one H100 with 3 seeds per setting (benchmarks/results/fast-h100/, docs/fast.md):
-# all three solved within 4.1M steps, where two steps of 32,768 had not passed 43% at 4.6M.
-RECIPES: dict[str, dict[str, dict]] = {
-    "reacher2d": {
-        "train": {
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    """One task's training settings in one form, applied under the user's flags: values of
+    :class:`train.loop.TrainConfig` (``train``), :class:`train.ddpg.LearnerConfig`
+    (``learner``) and the task's config (``env``, such as its training physics). Each group is
+    read-only; ``recipe["train"]`` gives a copy as a dict. ``tests/test_cli.py`` checks every
+    name and value type against those dataclasses."""
+
+    train: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    learner: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    env: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    GROUPS: ClassVar[tuple[str, ...]] = ("train", "learner", "env")
+
+    def __post_init__(self):
+        for group in self.GROUPS:
+            object.__setattr__(self, group, MappingProxyType(dict(getattr(self, group))))
+
+    def __getitem__(self, group: str) -> dict[str, Any]:
+        if group not in self.GROUPS:
+            raise KeyError(group)
+        return dict(getattr(self, group))
+
+    def replaced_by(self, other: Recipe) -> Recipe:
+        """This recipe with ``other``'s values in place of its own, group by group."""
+        return Recipe(**{g: {**self[g], **other[g]} for g in self.GROUPS})
+
+
+# One line each on why; the measurements: docs/fast.md ("The reacher's learner") for the
+# reacher's accelerator form, docs/environments.md (Experiment 2) for the arm's, and
+# docs/training.md for the reacher's CPU form and the thesis's own training.
+RECIPES: dict[str, Recipe] = {
+    # 8 x 8,192 gradient steps per iteration of 1024 envs on the "fast" physics, judged on the
+    # budgeted "default": 3 of 3 seeds by 4.1M steps on an H100, where 2 x 32,768 had not.
+    "reacher2d": Recipe(
+        train={
             "num_envs": 1024,
             "total_steps": 12_288_000,
             "log_every": 102_400,
@@ -31,7 +63,7 @@ RECIPES: dict[str, dict[str, dict]] = {
             "checkpoint_every": 4_096_000,
             "eval_physics": "default",
         },
-        "learner": {
+        learner={
             "actor_lr": 1e-3,
             "critic_lr": 1e-3,
             "gamma": 0.97,
@@ -49,20 +81,12 @@ RECIPES: dict[str, dict[str, dict]] = {
             "noise_spread": 0.5,
             "buffer_capacity": 1_024_000,
         },
-        "env": {"physics": "fast"},
-    },
-    # Experiment 2: Table 4.2 with batch 512 (Ch. 5), adapted for many envs as the reacher's
-    # was: actor lr 1e-4, tau 0.005, rewards x0.1 (the +-500 end rewards become +-50), noise
-    # 0.2 -> 0.05 over the first half of the run (1,000 of 2,000 iterations). 512 envs per
-    # run and 32 updates per step: 2,000 iterations of 32 gradient steps of 512, 1/16 gradient
-    # step per env step. The Table 5.2 study (3 K x 4 seeds, one program) then trains in 440 s
-    # on one H100, evaluations and compile included, and its 12 runs had 67% [46%, 88%] eval
-    # success at the end (benchmarks/results/table5.2-fast-h100/). The form before it, 2048
-    # envs and 4.096M steps (the same gradient steps on four times the env steps), had 53%
-    # [27%, 79%] and took 18 minutes on an H200 in two sittings
-    # (benchmarks/results/reproduce-h200/table5.2-training/).
-    "arm1d_push": {
-        "train": {
+        env={"physics": "fast"},
+    ),
+    # Table 4.2 with batch 512 adapted to many envs (2,000 iterations of 32 x 512): the Table
+    # 5.2 study trains in 440 s on an H100, 67% [46%, 88%] eval success at the end.
+    "arm1d_push": Recipe(
+        train={
             "num_envs": 512,
             "total_steps": 1_024_000,
             "log_every": 25_600,
@@ -70,7 +94,7 @@ RECIPES: dict[str, dict[str, dict]] = {
             "eval_envs": 500,
             "checkpoint_every": 1_024_000,
         },
-        "learner": {
+        learner={
             "actor_lr": 1e-4,
             "batch_size": 512,
             "updates_per_step": 32,
@@ -81,26 +105,17 @@ RECIPES: dict[str, dict[str, dict]] = {
             "noise_decay_steps": 1_000,
             "buffer_capacity": 1_024_000,
         },
-    },
+    ),
 }
 
 
 # Where JAX runs on a CPU, these replace some of a recipe's values (``recipe(env, "cpu")``).
-# The reacher's accelerator recipe spends its time on 1024 envs and 16 x 512 gradient steps
-# of 512-256-128 / 400-300 networks; on a 2-core CPU that is 0.5 s an iteration
-# (benchmarks/results/iteration-profile/cpu-2core.json) and did not solve in 55 minutes.
-# The CPU variant trades parallel envs for updates per sample: 32 envs, 16 gradient steps of
-# 128 per iteration (half an update per env step), 128-128 networks, one critic and 3-step
-# returns, LayerNorm in both networks, learning rates of 1e-3 and gamma 0.97, 1.92M steps
-# (about 15 minutes on one core of a 2-core CPU). With twin critics it solved 8 of 10 seeds
-# within 15 minutes there; without them an iteration takes 0.6 times as long and every seed
-# of ten solved (README's tables give every run,
-# benchmarks/results/reacher2d-train-cpu-2core-*). ``nebjax train`` also keeps the CPU form
-# on one core (``--cpu_cores``).
-CPU_RECIPES: dict[str, dict[str, dict]] = {
-    "reacher2d": {
-        "env": {"physics": "mjcf"},
-        "train": {
+CPU_RECIPES: dict[str, Recipe] = {
+    # 32 envs and half an update per env step (16 x 128), small networks, one critic: 10 of
+    # 10 seeds within 15 minutes on one core of a 2-core CPU (``--cpu_cores`` keeps it there).
+    "reacher2d": Recipe(
+        env={"physics": "mjcf"},
+        train={
             "eval_physics": "",
             "num_envs": 32,
             "total_steps": 1_920_000,
@@ -109,7 +124,7 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
             "eval_envs": 200,
             "checkpoint_every": 384_000,
         },
-        "learner": {
+        learner={
             "actor_lr": 1e-3,
             "critic_lr": 1e-3,
             "gamma": 0.97,
@@ -125,47 +140,42 @@ CPU_RECIPES: dict[str, dict[str, dict]] = {
             "noise_decay_steps": 30_000,
             "buffer_capacity": 1_024_000,
         },
-    },
+    ),
 }
 
 # The thesis's own training (``--recipe thesis``): one env, one gradient step per env step,
-# and the learner of Table 4.2, which is :class:`train.ddpg.LearnerConfig`'s defaults
-# (Adam 1e-3 for both networks, gamma 0.99, tau 0.001, batch 256, 512-256-128 / 400-300),
-# with each experiment's batch and run length (thesis-models.md): the reacher 5000 episodes
-# of 200 steps; the arm batch 512 and 10000 episodes of 200 steps; HalfCheetah 200,000 env
-# steps into a 20,000-transition FIFO buffer (the Fig. 6.2 study). No decaying noise and no
-# reward scaling: neither is in the thesis.
-THESIS_RECIPES: dict[str, dict[str, dict]] = {
-    "reacher2d": {
-        "train": {
+# Table 4.2's learner (LearnerConfig's defaults) with each experiment's batch and length;
+# no decaying noise and no reward scaling, as in the thesis.
+THESIS_RECIPES: dict[str, Recipe] = {
+    "reacher2d": Recipe(
+        train={
             "num_envs": 1,
             "total_steps": 1_000_000,
             "log_every": 10_000,
             "eval_every": 100_000,
             "checkpoint_every": 100_000,
         },
-        "learner": {},
-    },
-    "arm1d_push": {
-        "train": {
+    ),
+    "arm1d_push": Recipe(
+        train={
             "num_envs": 1,
             "total_steps": 2_000_000,
             "log_every": 10_000,
             "eval_every": 200_000,
             "checkpoint_every": 200_000,
         },
-        "learner": {"batch_size": 512},
-    },
-    "halfcheetah": {
-        "train": {
+        learner={"batch_size": 512},
+    ),
+    "halfcheetah": Recipe(
+        train={
             "num_envs": 1,
             "total_steps": 200_000,
             "log_every": 10_000,
             "eval_every": 20_000,
             "checkpoint_every": 100_000,
         },
-        "learner": {"buffer_capacity": 20_000},
-    },
+        learner={"buffer_capacity": 20_000},
+    ),
 }
 
 RECIPE_DEVICES = ("accelerator", "cpu")
@@ -174,18 +184,16 @@ RECIPE_FORMS = (*RECIPE_DEVICES, "thesis")
 
 
 def recipe(env: str, device: str = "accelerator") -> dict[str, dict]:
-    """The env's recipe, ``{"train": {...}, "learner": {...}, "env": {...}}`` (empty dicts
-    where it has none; ``env`` holds task settings such as the training physics),
-    for an ``"accelerator"`` (GPU, TPU), with its ``"cpu"`` values (:data:`CPU_RECIPES`), or
-    the ``"thesis"``'s own training (:data:`THESIS_RECIPES`, in place of the recipe)."""
+    """The env's recipe as dicts, ``{"train": {...}, "learner": {...}, "env": {...}}`` (empty
+    where it has none), for an ``"accelerator"`` (GPU, TPU), with its ``"cpu"`` values
+    (:data:`CPU_RECIPES`), or the ``"thesis"``'s own training (:data:`THESIS_RECIPES`, in
+    place of the recipe)."""
     if device not in RECIPE_FORMS:
         raise ValueError(f"recipe device must be one of {RECIPE_FORMS}, got {device!r}")
-    r = (THESIS_RECIPES if device == "thesis" else RECIPES).get(env, {})
-    out = {group: dict(r.get(group, {})) for group in ("train", "learner", "env")}
-    if device == "cpu":
-        for group, values in CPU_RECIPES.get(env, {}).items():
-            out[group].update(values)
-    return out
+    r = (THESIS_RECIPES if device == "thesis" else RECIPES).get(env, Recipe())
+    if device == "cpu" and env in CPU_RECIPES:
+        r = r.replaced_by(CPU_RECIPES[env])
+    return {group: r[group] for group in Recipe.GROUPS}
 
 
 def default_recipe_device() -> str:
