@@ -28,6 +28,7 @@ import numpy as np
 from flax import struct
 
 from nebjax.feeding import FeedingFn, LinearFeeding
+from nebjax.fields import static_fields
 
 Mode = Literal["learning", "inference"]
 MODES = ("learning", "inference")
@@ -246,9 +247,7 @@ class TankConfig:
 
 
 # The fields that are not pytree leaves (hashable settings, not swept by vmap).
-STATIC_FIELDS = tuple(
-    f.name for f in dataclasses.fields(TankConfig) if not f.metadata.get("pytree_node", True)
-)
+STATIC_FIELDS = static_fields(TankConfig)
 
 
 def stack_configs(configs: list[TankConfig]) -> TankConfig:

@@ -405,6 +405,21 @@ def test_bad_learner_sweeps_are_named_before_compiling():
         main(["train", "--sweep", "learner.tau=0.1,0", "--out", "/tmp/nebjax-never-written"])
 
 
+def test_a_sweep_takes_exactly_the_fields_marked_traced():
+    """One marking (flax's ``pytree_node=False`` for static fields) decides what a sweep may
+    vary, in the learner's config as in the tank's."""
+    from nebjax import TankConfig
+    from nebjax.fields import static_fields, traced_fields
+
+    assert "batch_size" in static_fields(LearnerConfig) and "tau" in traced_fields(LearnerConfig)
+    for cls, prefix in ((LearnerConfig, "learner."), (TankConfig, "tank.")):
+        for name in traced_fields(cls):
+            assert _tiny(8, sweep=f"{prefix}{name}=0.5,0.6").sweep_field == name
+        for name in static_fields(cls):
+            with pytest.raises(ValueError, match="--sweep must be FIELD="):
+                _tiny(8, sweep=f"{prefix}{name}=1,2")
+
+
 def test_deterministic_flag_sets_xla_flags(monkeypatch):
     from train.loop import DETERMINISTIC_FLAG, use_deterministic_ops
 

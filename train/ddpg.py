@@ -11,24 +11,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from nebjax.fields import traced_fields
 from train.networks import Actor, Critic, TwinCritic
 from train.replay import Transition
 
 NoiseKind = Literal["gaussian", "ou"]
-
-
-# Learner fields that may be traced (``--sweep learner.actor_lr=1e-4,3e-4``): numbers used
-# only inside the jitted program. Sizes, counts and schedules' lengths stay static.
-TRACEABLE = (
-    "actor_lr",
-    "critic_lr",
-    "gamma",
-    "tau",
-    "reward_scale",
-    "noise_scale",
-    "noise_final_scale",
-    "noise_spread",
-)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,24 +58,24 @@ class LearnerConfig:
     critic_lr: float = 1e-3
     gamma: float = 0.99
     tau: float = 0.001
-    batch_size: int = 256
-    updates_per_step: int = 1
-    buffer_capacity: int = 1_000_000
-    warmup_steps: int = 0
-    noise: NoiseKind = "gaussian"
+    batch_size: int = struct.field(pytree_node=False, default=256)
+    updates_per_step: int = struct.field(pytree_node=False, default=1)
+    buffer_capacity: int = struct.field(pytree_node=False, default=1_000_000)
+    warmup_steps: int = struct.field(pytree_node=False, default=0)
+    noise: NoiseKind = struct.field(pytree_node=False, default="gaussian")
     noise_scale: float = 0.1
     noise_final_scale: float = 0.1
-    noise_decay_steps: int = 0
-    ou_theta: float = 0.15
+    noise_decay_steps: int = struct.field(pytree_node=False, default=0)
+    ou_theta: float = struct.field(pytree_node=False, default=0.15)
     reward_scale: float = 1.0
-    actor_hidden: tuple[int, ...] = (512, 256, 128)
-    critic_hidden: tuple[int, ...] = (400, 300)
-    layer_norm: bool = False
-    actor_final_scale: float = 1.0
-    twin_critic: bool = False
-    n_step: int = 1
+    actor_hidden: tuple[int, ...] = struct.field(pytree_node=False, default=(512, 256, 128))
+    critic_hidden: tuple[int, ...] = struct.field(pytree_node=False, default=(400, 300))
+    layer_norm: bool = struct.field(pytree_node=False, default=False)
+    actor_final_scale: float = struct.field(pytree_node=False, default=1.0)
+    twin_critic: bool = struct.field(pytree_node=False, default=False)
+    n_step: int = struct.field(pytree_node=False, default=1)
     noise_spread: float = 0.0
-    policy_delay: int = 1
+    policy_delay: int = struct.field(pytree_node=False, default=1)
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -129,6 +116,11 @@ class LearnerConfig:
                 f"learner.updates_per_step ({self.updates_per_step}) must be a multiple of "
                 f"learner.policy_delay ({self.policy_delay})"
             )
+
+
+# The learner's fields that may be traced (``--sweep learner.actor_lr=1e-4,3e-4``): those
+# not marked static above, as TankConfig's numeric fields are (nebjax.fields.traced_fields).
+TRACEABLE = traced_fields(LearnerConfig)
 
 
 @struct.dataclass

@@ -27,8 +27,9 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs
-from envs.registry import TANK_ALIASES, tank_fields
-from nebjax.tank import STATIC_FIELDS
+from envs.registry import TANK_ALIASES
+from nebjax.fields import traced_fields
+from nebjax.tank import TankConfig
 from nebjax.wrapper import AutoResetWrapper, with_tank
 from train.ddpg import DDPG, TRACEABLE, AgentState, LearnerConfig
 from train.replay import (
@@ -170,7 +171,7 @@ class TrainConfig:
             fields = [f"learner.{f}" for f in TRACEABLE]
             ok = self.sweep_field in TRACEABLE
         else:
-            fields = [f for f in tank_fields() if f not in STATIC_FIELDS] + sorted(TANK_ALIASES)
+            fields = [*traced_fields(TankConfig), *sorted(TANK_ALIASES)]
             ok = self.sweep_field in fields
         if not sep or not ok:
             raise ValueError(
