@@ -240,18 +240,20 @@ def measure(
         print(f"  measured masses {grid[start]} ... {grid[start + m - 1]} kg", flush=True)
     ok_m = np.concatenate([done[f"ok_m{s}"] for s in range(0, n, chunk)])
     pos_m = np.concatenate([done[f"pos_m{s}"] for s in range(0, n, chunk)])  # (grid, runs, ep)
-    on_side = np.where((side >= 0)[None, :, None], pos_m, ok_m & ~pos_m)
-    push = on_side.mean(2).T  # (runs, grid)
-    round_ = ok_m.mean(2).T - push
-    fail = 1.0 - ok_m.mean(2).T
     return {
         "light_success": ok.mean(1),
         "light_positive": pos.mean(1),
         "side": side,
-        "push": push,
-        "round": round_,
-        "fail": fail,
+        **_shares(side, ok_m, pos_m),
     }
+
+
+def _shares(side: np.ndarray, ok_m: np.ndarray, pos_m: np.ndarray) -> dict:
+    """``(runs, grid)`` shares of pushes (a success on the heavy box's side), go-rounds (a
+    success on the other side) and failures, from ``(grid, runs, episodes)`` outcomes."""
+    on_side = np.where((side >= 0)[None, :, None], pos_m, ok_m & ~pos_m)
+    push = on_side.mean(2).T
+    return {"push": push, "round": ok_m.mean(2).T - push, "fail": 1.0 - ok_m.mean(2).T}
 
 
 def soft_limit(share, grid=GRID) -> tuple[float, str]:

@@ -81,11 +81,12 @@ PY
 import cProfile, pstats, time
 import train
 import train.cli as cli
+import train.loop as loop
 print("imports", time.time() - train.PROCESS_START)
-def stop(args, saved, device, trainer, run_dir, has_cpu_form, t_start):
-    print("trainer_built", time.time() - t_start)
+def stop(self, *args, **kwargs):  # the trainer exists: nothing is traced or compiled
+    print("trainer_built", time.time() - train.PROCESS_START)
     raise SystemExit(0)
-cli._run_training = stop
+loop.Trainer.compile_programs = stop
 pr = cProfile.Profile()
 pr.enable()
 try:
