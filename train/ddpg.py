@@ -22,6 +22,10 @@ NoiseKind = Literal["gaussian", "ou"]
 class LearnerConfig:
     """DDPG settings; defaults are Table 4.2 and the thesis's layer sizes.
 
+    Fields declared ``struct.field(pytree_node=False)`` are static: they shape the program
+    (sizes, counts, schedules' lengths). The others are numbers used only inside it and may be
+    traced, one value per run of a ``--sweep learner.FIELD=...`` (:data:`TRACEABLE`).
+
     Attributes:
       actor_lr, critic_lr: Adam step sizes.
       gamma: discount factor.
