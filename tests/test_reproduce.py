@@ -76,7 +76,7 @@ def test_max_seconds_must_not_be_negative(tmp_path):
 def _fig62_study(folder) -> str:
     """A Fig. 6.2 study folder as ``benchmarks.early_stopping`` writes it with the full
     budget's flags: the tank and no-tank settings, 8 seeds, three snapshots of made-up
-    forward distances (the tank's about 1 m ahead at the end)."""
+    forward distances (the tank 2 m ahead at the end)."""
     import numpy as np
 
     from benchmarks import early_stopping
