@@ -592,6 +592,20 @@ def _table52_result(out: str, reuse: str) -> dict:
     return result
 
 
+def table52_training(budget: dict):
+    """The settings of the ``table5.2`` item's training under ``budget``: the study's flags
+    resolved as ``nebjax train`` resolves them, ``(train, learner, tank, env, notes)``."""
+    from benchmarks import affordance
+    from train.flags import build_configs, resolve_train_flags
+
+    cmd = affordance.train_args("unused", budget["table5.2"])[1:]
+    at = cmd.index("--out")  # the run's folder and --overwrite: not settings
+    train, learner, tank, env, notes = resolve_train_flags(
+        cmd[:at] + cmd[at + 3 :], None, "accelerator"
+    )
+    return (*build_configs(train, learner, tank, env), tank, env, notes)
+
+
 def check_table52_reuse(folder: str, budget: dict) -> str | None:
     """Why ``folder`` (a :mod:`benchmarks.affordance` ``--out``) cannot stand for this
     budget's ``table5.2`` item, or None: its training must be the one the item would run
@@ -600,17 +614,12 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
     import shlex
 
     from benchmarks import affordance
-    from train.flags import build_configs, resolve_train_flags
 
     for name in ("soft_limit.json", "config.json", "metrics.jsonl"):
         if not os.path.isfile(os.path.join(folder, name)):
             return f"{folder} has no {name} (not a finished benchmarks.affordance study)"
     saved = read_config(folder)
-    cmd = affordance.train_args("unused", budget["table5.2"])[1:]
-    at = cmd.index("--out")  # the run's folder and --overwrite: not settings
-    argv = cmd[:at] + cmd[at + 3 :]
-    train, learner, tank, env, _ = resolve_train_flags(argv, None, "accelerator")
-    tc, lc = build_configs(train, learner, tank, env)
+    tc, lc, tank, env, _ = table52_training(budget)
     want = {
         "train": {k: v for k, v in dataclasses.asdict(tc).items() if k != "max_seconds"},
         "learner": json.loads(json.dumps(dataclasses.asdict(lc))),  # tuples as lists

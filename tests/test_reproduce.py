@@ -167,13 +167,10 @@ def _table52_study(folder) -> str:
     from benchmarks import affordance
     from benchmarks.common import write_json
     from train.api import RunConfig, atomic_json
-    from train.flags import build_configs, resolve_train_flags
 
     budget = reproduce.BUDGETS["full"]
-    cmd = affordance.train_args("unused", budget["table5.2"])[1:]
-    at = cmd.index("--out")  # the run's folder and --overwrite: not settings
-    t, lr, tk, e, notes = resolve_train_flags(cmd[:at] + cmd[at + 3 :], None, "accelerator")
-    cfg = RunConfig(*build_configs(t, lr, tk, e), tk, e, "accelerator", tuple(notes))
+    tc, lc, tk, e, notes = reproduce.table52_training(budget)
+    cfg = RunConfig(tc, lc, tk, e, "accelerator", tuple(notes))
     folder.mkdir(parents=True, exist_ok=True)
     atomic_json(str(folder / "config.json"), cfg.record())
     total, every = cfg.train.total_steps, cfg.train.log_every
