@@ -122,18 +122,27 @@ def resolve_tank(base: TankConfig, overrides: dict[str, Any] | TankConfig | None
     return dataclasses.replace(base, **resolved)
 
 
-def make(name: str, *, neb: bool = True, tank: Any = None, **overrides) -> Env:
-    """Build a registered task, NEB-wrapped unless ``neb=False``."""
+def task_config(name: str, **overrides) -> Any:
+    """The task's config with ``overrides`` (task settings; wrapper settings are allowed and
+    left out), checked as :func:`make` checks it but without building the task: a
+    ``ValueError`` names an unknown or bad setting."""
     s = spec(name)
     task_keys = [f.name for f in dataclasses.fields(s.task_config)]
-    wrapper_kwargs = {k: overrides.pop(k) for k in WRAPPER_KEYS if k in overrides}
-    unknown = [k for k in overrides if k not in task_keys]
+    settings = {k: v for k, v in overrides.items() if k not in WRAPPER_KEYS}
+    unknown = [k for k in settings if k not in task_keys]
     if unknown:
         raise ValueError(
             f"unknown setting(s) {unknown} for env {name!r}; task settings: {task_keys}; "
             f"wrapper settings: {list(WRAPPER_KEYS)}; tank settings go in tank={{...}}"
         )
-    env = s.task(s.task_config(**overrides))
+    return s.task_config(**settings)
+
+
+def make(name: str, *, neb: bool = True, tank: Any = None, **overrides) -> Env:
+    """Build a registered task, NEB-wrapped unless ``neb=False``."""
+    s = spec(name)
+    wrapper_kwargs = {k: overrides.pop(k) for k in WRAPPER_KEYS if k in overrides}
+    env = s.task(task_config(name, **overrides))
     if not neb:
         if tank is not None or wrapper_kwargs:
             raise ValueError("tank and wrapper settings need neb=True")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -42,6 +43,8 @@ def test_readme_python_example_trains_writes_the_run_and_acts(tmp_path, monkeypa
         ({"learner": {"bogus": 1}}, "bogus"),
         ({"tank": {"emax": -1.0}}, "e_max must be > 0"),
         ({"task": {"physics": "iterations=x"}}, "iterations"),
+        ({"train": {"eval_from": 1000}}, "--eval_from (1000) must be a multiple of --log_every"),
+        ({"train": {"eval_every": 0, "eval_from": 102_400}}, "--eval_from needs --eval_every"),
     ],
 )
 def test_config_refuses_bad_settings_by_name(kwargs, message):
@@ -55,3 +58,25 @@ def test_run_refuses_a_used_folder_before_writing(tmp_path):
     with pytest.raises(train.ConfigError, match="already holds a run"):
         train.run(cfg, out=str(tmp_path))
     assert os.listdir(tmp_path) == ["config.json"]
+
+
+def test_evaluations_start_at_eval_from_then_follow_eval_every():
+    import toy_env
+
+    schedule = {"num_envs": 4, "total_steps": 64, "log_every": 8, "eval_every": 16}
+    small = {"batch_size": 8, "buffer_capacity": 64, "actor_hidden": (8,), "critic_hidden": (8,)}
+    cfg = train.config(
+        toy_env.NAME,
+        train={**schedule, "eval_from": 24, "eval_envs": 2, "checkpoint_every": 0},
+        learner=small,
+    )
+    result = train.run(cfg, verbose=False)
+    assert [r["step"] for r in result.metrics if "eval/return" in r] == [24, 40, 56]
+    plain = dataclasses.replace(cfg.train, eval_from=0)
+    assert [s for s in range(8, 65, 8) if plain.evaluates_at(s)] == [16, 32, 48, 64]
+    # A recipe's start that the run does not reach moves to the run's end; off with evaluation.
+    short = train.config("reacher2d", recipe="accelerator", train={"total_steps": 1_024_000})
+    assert short.train.eval_from == 1_024_000 and short.train.evaluates_at(1_024_000)
+    off = train.config("reacher2d", recipe="accelerator", train={"eval_every": 0})
+    assert off.train.eval_from == 0
+    assert train.config("reacher2d", recipe="cpu").train.eval_from == 0

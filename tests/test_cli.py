@@ -183,7 +183,7 @@ def test_fit_intervals_adapts_only_what_the_user_did_not_set():
     recipe = {**RECIPES["reacher2d"]["train"], "num_envs": 8, "total_steps": 2000}
     out, notes = fit_intervals(recipe, {"num_envs", "total_steps"})
     assert out["log_every"] == 2000 and out["eval_every"] == 2000
-    assert out["checkpoint_every"] == 2000 and len(notes) == 3
+    assert out["checkpoint_every"] == 2000 and out["eval_from"] == 2000 and len(notes) == 4
     TrainConfig(**out)  # consistent
     # 7 iterations of 1000 envs and a 4-iteration log: the log becomes the largest divisor of
     # the run's 7 iterations that is at most 4 (1); the checkpoint interval the run's length.

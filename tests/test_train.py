@@ -283,6 +283,7 @@ def test_programs_compiled_in_the_background_equal_the_jitted_ones(runs, tmp_pat
     learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
     trainer = Trainer(_tiny(16, eval_envs=2, **runs), learner)
     key = jax.random.PRNGKey(7)
+    assert "eval_env" not in vars(trainer)  # built where the evaluation is traced
     programs = trainer.compile_programs(key)
     a, b = programs.init(), trainer.init_runs()
     if a.sweep is None:
@@ -295,6 +296,8 @@ def test_programs_compiled_in_the_background_equal_the_jitted_ones(runs, tmp_pat
     b, stats_b = trainer.chunk_fn()(b)
     restored, _ = programs.chunk(restored)
     ev_a = programs.evaluate(a.agent.actor, programs.eval_keys, a.sweep)
+    # The evaluation compiles after the chunk, whose compile the first row waits for.
+    assert programs.timing["eval_compiled_at"] >= programs.timing["chunk_compiled_at"]
     keys = key if trainer.config.runs == 1 else jax.random.split(key, trainer.config.runs)
     np.testing.assert_array_equal(trainer.eval_keys(key), keys)
     ev_b = trainer.evaluate_fn()(b.agent.actor, keys, b.sweep)

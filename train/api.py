@@ -506,7 +506,7 @@ class _Loop:
             chunk_seconds=dt,
             env_steps_per_second=tc.log_every * tc.runs / dt,
         )
-        if tc.eval_every and steps % tc.eval_every == 0:
+        if tc.evaluates_at(steps):
             ev = self.programs.evaluate(state.agent.actor, self.programs.eval_keys, state.sweep)
             ev = jax.device_get(ev)
             row.update(

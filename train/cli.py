@@ -202,6 +202,7 @@ RESUMABLE = (
     "solve_rate",
     "solved_seeds",
     "eval_every",
+    "eval_from",
     "eval_envs",
     "checkpoint_every",
     "deterministic",
@@ -352,6 +353,11 @@ def cmd_train(args: argparse.Namespace, rest: list[str]) -> int:
             f"nebjax: error: --eval_every ({tc.eval_every}) is longer than the run "
             f"(--total_steps {tc.total_steps}), so it would never evaluate; --eval_every 0 "
             "turns evaluation off"
+        )
+    if tc.eval_every and tc.eval_from > tc.total_steps:
+        raise SystemExit(
+            f"nebjax: error: --eval_from ({tc.eval_from}) is after the run's end "
+            f"(--total_steps {tc.total_steps}), so it would never evaluate"
         )
     has_cpu_form = tc.env in CPU_RECIPES
     recipe_used = saved.get("recipe") if saved else device

@@ -14,6 +14,7 @@ place devices appear).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import time
 from typing import Any
@@ -57,6 +58,8 @@ class TrainConfig:
       seeds: independent runs vmapped in one program (seeds seed, seed+1, ...).
       log_every: env steps per logged chunk (one jitted scan of iterations).
       eval_every: env steps between inference evaluations; 0: never.
+      eval_from: env step of the first evaluation, then one every ``eval_every``; 0: at
+        ``eval_every``. A multiple of ``log_every``.
       eval_envs: episodes per evaluation.
       checkpoint_every: env steps between checkpoints; 0: only at the end.
       episode_length: steps per episode; 0: the env's registered length.
@@ -85,6 +88,7 @@ class TrainConfig:
     seeds: int = 1
     log_every: int = 102_400
     eval_every: int = 512_000
+    eval_from: int = 0
     eval_envs: int = 1000
     checkpoint_every: int = 512_000
     episode_length: int = 0
@@ -123,7 +127,10 @@ class TrainConfig:
             raise ValueError(
                 f"--solved_seeds must be in [0, {self.runs} runs], got {self.solved_seeds}"
             )
-        for name in ("eval_every", "checkpoint_every", "episode_length", "max_seconds"):
+        if self.eval_from and not self.eval_every:
+            raise ValueError("--eval_from needs --eval_every > 0 (it says when evaluations start)")
+        nonnegative = ("eval_every", "eval_from", "checkpoint_every", "episode_length")
+        for name in (*nonnegative, "max_seconds"):
             if not getattr(self, name) >= 0:  # NaN included
                 raise ValueError(f"--{name} must be >= 0, got {getattr(self, name)}")
         if self.total_steps % self.num_envs:
@@ -135,7 +142,7 @@ class TrainConfig:
             raise ValueError(
                 f"--log_every ({self.log_every}) must be a multiple of --num_envs ({self.num_envs})"
             )
-        for name in ("eval_every", "checkpoint_every", "total_steps"):
+        for name in ("eval_every", "eval_from", "checkpoint_every", "total_steps"):
             if getattr(self, name) % self.log_every:
                 raise ValueError(
                     f"--{name} ({getattr(self, name)}) must be a multiple of --log_every "
@@ -188,6 +195,14 @@ class TrainConfig:
     def runs(self) -> int:
         """Runs vmapped in one program: ``seeds`` per swept value (value-major)."""
         return self.seeds * max(1, len(self.sweep_values))
+
+    def evaluates_at(self, step: int) -> bool:
+        """Whether an evaluation follows the chunk that ends at env step ``step``: at
+        ``eval_from`` (or ``eval_every``) and every ``eval_every`` after it."""
+        if not self.eval_every:
+            return False
+        first = self.eval_from or self.eval_every
+        return step >= first and (step - first) % self.eval_every == 0
 
     @property
     def iterations_per_chunk(self) -> int:
@@ -291,13 +306,13 @@ class Trainer:
                 config.teacher, config.env, config.teacher_run
             )
         self.env, self.neb_env, self.episode_length = make_env(config, tank, **overrides)
-        # The task says how evaluation treats an empty tank (decouple and go on, by default).
-        on_depletion = envs.spec(config.env).eval_on_depletion
-        eval_overrides = dict(overrides)
+        self._eval_overrides = dict(overrides, tank=tank)
         if config.eval_physics:
-            eval_overrides["physics"] = config.eval_physics
-        self.eval_env = envs.make(
-            config.env, tank=tank, mode="inference", on_depletion=on_depletion, **eval_overrides
+            self._eval_overrides["physics"] = config.eval_physics
+        # Checked now; the evaluation env itself is built where its program is first traced
+        # (:attr:`eval_env`), after the chunk's compile has started.
+        eval_task = envs.task_config(
+            config.env, **{k: v for k, v in self._eval_overrides.items() if k != "tank"}
         )
         for value in config.sweep_values:  # concrete checks; the traced copies skip them
             if config.sweep_group == "learner":
@@ -306,9 +321,7 @@ class Trainer:
                 dataclasses.replace(self.neb_env.tank, **{config.sweep_field: value}).validate(
                     self.neb_env.num_actuators
                 )
-        self.success_rule = envs.success_rule(
-            config.env, self.eval_env.unwrapped.config, self.episode_length
-        )
+        self.success_rule = envs.success_rule(config.env, eval_task, self.episode_length)
         self.obs_size = self.neb_env.observation_size
         self.action_size = self.neb_env.action_size
         self.ddpg = DDPG(learner, self.obs_size, self.action_size)
@@ -352,6 +365,15 @@ class Trainer:
             LearnerConfig(**learner),
             tank=saved["tank"] or None,
             env_overrides={**saved["env"], **(env or {})},
+        )
+
+    @functools.cached_property
+    def eval_env(self):
+        """The evaluation env: the task in inference mode, on ``eval_physics`` where set, with
+        the task's treatment of an empty tank (decouple and go on, by default)."""
+        on_depletion = envs.spec(self.config.env).eval_on_depletion
+        return envs.make(
+            self.config.env, mode="inference", on_depletion=on_depletion, **self._eval_overrides
         )
 
     # ---- state -------------------------------------------------------------------------
@@ -502,10 +524,11 @@ class Trainer:
 
         Tracing and lowering hold Python's lock, so they run one after another here, the
         chunk's first; XLA's compilation does not, so the chunk compiles while the
-        initialiser and the evaluation are lowered and traced, and all three compile side by
-        side. The chunk and the evaluation are traced from the shapes and placements of the
-        state (no state needs to exist), so a run's first chunk waits for the slowest
-        compile, not for their sum.
+        initialiser and the evaluation are lowered and traced. The initialiser compiles beside
+        the chunk, the evaluation once the chunk's compile is done (the first evaluation is
+        due only after some chunks, while the first chunk waits for its own compile). The
+        chunk and the evaluation are traced from the shapes and placements of the state (no
+        state needs to exist).
         Each returned program blocks on first call until its compile is done.
         ``Programs.timing`` fills in as they go: each program's trace, lower and compile
         seconds and the clock time (``time.time()``) its compile ended.
@@ -545,7 +568,13 @@ class Trainer:
         keys = self.eval_keys(eval_key)
         if evaluate:
             ev = traced("eval", self.evaluate_fn(), state.agent.actor, keys, state.sweep)
-            evaluate = _Compiling(pool.submit(compiled, "eval", lowered("eval", ev)))
+            ev = lowered("eval", ev)
+
+            def eval_after_chunk():  # not beside the chunk's: the first row waits for that one
+                concurrent.futures.wait([chunk_done])
+                return compiled("eval", ev)
+
+            evaluate = _Compiling(pool.submit(eval_after_chunk))
         timing["traced_at"] = time.time()
         pool.shutdown(wait=False)
         return Programs(

@@ -54,12 +54,14 @@ class Recipe:
 RECIPES: dict[str, Recipe] = {
     # 8 x 8,192 gradient steps per iteration of 1024 envs on the "fast" physics, judged on the
     # budgeted "default": 3 of 3 seeds by 4.1M steps on an H100, where 2 x 32,768 had not.
+    # Evaluations (about 1 s each) start at 2.048M steps: no run passed the rule before 3.07M.
     "reacher2d": Recipe(
         train={
             "num_envs": 1024,
             "total_steps": 12_288_000,
             "log_every": 102_400,
             "eval_every": 512_000,
+            "eval_from": 2_048_000,
             "checkpoint_every": 4_096_000,
             "eval_physics": "default",
         },
@@ -121,6 +123,7 @@ CPU_RECIPES: dict[str, Recipe] = {
             "total_steps": 1_920_000,
             "log_every": 16_000,
             "eval_every": 96_000,
+            "eval_from": 0,
             "eval_envs": 200,
             "checkpoint_every": 384_000,
         },
@@ -243,7 +246,8 @@ def fit_intervals(values: dict, explicit: set[str]) -> tuple[dict, list[str]]:
     ``total_steps`` becomes a multiple of ``num_envs`` and of ``log_every``; ``log_every``
     becomes the largest whole number of iterations (``num_envs`` env steps each) that is at
     most its value and divides the run; ``eval_every`` and ``checkpoint_every`` become
-    multiples of ``log_every`` no longer than the run (0 stays off). Where only explicit
+    multiples of ``log_every`` no longer than the run (0 stays off), and so does
+    ``eval_from`` (0 where evaluation is off). Where only explicit
     values disagree nothing changes, and :class:`train.loop.TrainConfig` names the conflict.
 
     Returns the new values and one ``"name old -> new"`` note per change.
@@ -275,4 +279,7 @@ def fit_intervals(values: dict, explicit: set[str]) -> tuple[dict, list[str]]:
         if name in explicit or value <= 0 or log % n:
             continue
         set_(name, max(log, min(value, total) // log * log))
+    start = out.get("eval_from", 0)
+    if "eval_from" not in explicit and start > 0 and log % n == 0:
+        set_("eval_from", max(log, min(start, total) // log * log) if out["eval_every"] else 0)
     return out, notes
