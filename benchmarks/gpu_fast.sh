@@ -6,7 +6,9 @@
 # physics2 (the presets with the one-forward RK4), learn (a learner grid, LEARN_GRID), target
 # (the default command, seeds 0-4 one at a time, cold), startup-flags (XLA compile settings),
 # compile (XLA's phase timers for the chunk's compile, then compile settings), passes
-# (XLA's per-pass times for each program), flags (the default command, short, per XLA_FLAGS).
+# (XLA's per-pass times for each program), flags (the default command, short, per XLA_FLAGS),
+# seeds8 (the default command with --seeds 8, cold), warm (its first row cold, then warm),
+# putmodel (mjx.put_model's cost, benchmarks/put_model.py).
 set -uo pipefail
 out=${1:?OUT folder}; shift
 parts=${*:-physics xla startup tasks}
@@ -145,6 +147,27 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
         $py -m benchmarks.target_summary "/tmp/$name-runs" --out "$out/$name.json" \
           --flags "${TARGET_FLAGS:-}" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" > /dev/null
       done ;;
+    seeds8)  # nebjax train --env reacher2d --seeds 8, cold, until all eight pass the rule
+      rm -rf /tmp/cache-seeds8 /tmp/seeds8; mkdir -p /tmp/cache-seeds8
+      cmd="--env reacher2d --seeds 8 --stop_when_solved true --max_seconds ${SEEDS8_SECONDS:-200} --checkpoint_every 0"
+      # shellcheck disable=SC2086
+      JAX_COMPILATION_CACHE_DIR=/tmp/cache-seeds8 timeout $((${SEEDS8_SECONDS:-200} + 40)) \
+        $py -m train.cli train $cmd --quiet --out /tmp/seeds8 > /tmp/seeds8.log 2>&1
+      tail -2 /tmp/seeds8.log
+      $py -m benchmarks.target_summary --seeds_run /tmp/seeds8 --out "$out/seeds8.json" \
+        --flags "$cmd" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" ;;
+    warm)  # the default command, short, twice on one compilation cache: cold, then warm
+      rm -rf /tmp/cache-warm; mkdir -p /tmp/cache-warm
+      for i in 1 2; do
+        rm -rf /tmp/warm-run
+        JAX_COMPILATION_CACHE_DIR=/tmp/cache-warm timeout 120 $py -m train.cli train \
+          --env reacher2d --total_steps 409600 --checkpoint_every 0 --quiet \
+          --out /tmp/warm-run > /tmp/warm-run.log 2>&1
+        $py -c "import json; print(json.dumps({'run': $i, **json.load(open('/tmp/warm-run/startup.json'))}))" \
+          | tee -a "$out/warm-startup.jsonl"
+      done ;;
+    putmodel)  # what mjx.put_model costs on the accelerator, and cheaper ways to the same model
+      timeout 120 $py -m benchmarks.put_model | tee "$out/put-model.json" ;;
     *) echo "unknown part $part" >&2 ;;
   esac
 done

@@ -6,6 +6,7 @@ start-up went) in OUT and writes, per seed, the time to the success rule from th
 start, the env steps it took and the first row's time, with the median, the largest and a
 95% t-interval of the mean over the seeds. ``--printed SEED=SECONDS`` adds a seed whose
 metrics did not come back, from the time the command printed (marked as such).
+``--seeds_run RUN_DIR`` summarises one ``nebjax train --seeds N`` run instead.
 """
 
 from __future__ import annotations
@@ -76,14 +77,56 @@ def summarise(folder: str, card: str, printed: dict[int, float], flags: str = ""
     }
 
 
+def seeds_summary(run_dir: str, card: str, flags: str) -> dict:
+    """One ``nebjax train --seeds N`` run (its folder): each run's time to the rule from the
+    command's start, when the last of them passed it, and where its start-up went."""
+    rows = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
+    last = rows[-1]
+    times = next((r["solved_wall_time"] for r in reversed(rows) if "solved_wall_time" in r), [])
+    evals = [r for r in rows if "eval/success_rate" in r]
+    solved = [t for t in times if t is not None]
+    rec = {
+        "card": card,
+        "command": f"nebjax train {flags} (empty compilation cache)",
+        "time_to_solve_s": [None if t is None else round(t, 2) for t in times],
+        "solved": f"{len(solved)} of {len(evals[-1]['eval/success_rate']) if evals else 0}",
+        "all_solved_at_s": max(solved) if solved and len(solved) == len(times) else None,
+        "stopped_by": last.get("stopped_by"),
+        "stopped_at_step": last["step"],
+        "last_eval_success": evals[-1]["eval/success_rate"] if evals else None,
+        "first_row_s": round(rows[0]["wall_time"], 2),
+        "row_seconds_median": round(float(np.median([r["chunk_seconds"] for r in rows[1:]])), 3),
+        "eval_seconds_median": round(
+            float(np.median([r["eval_wall_time"] - r["wall_time"] for r in evals])), 3
+        )
+        if evals
+        else None,
+    }
+    startup = os.path.join(run_dir, "startup.json")
+    if os.path.exists(startup):
+        rec["startup"] = json.load(open(startup))
+    return rec
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("folder")
+    p.add_argument("folder", nargs="?")
+    p.add_argument(
+        "--seeds_run", default="", help="a --seeds N run's folder, summarised instead of FOLDER"
+    )
     p.add_argument("--card", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--printed", nargs="*", default=[], help="SEED=SECONDS")
     p.add_argument("--flags", default="", help="the flags every run added to the protocol's")
     args = p.parse_args(argv)
+    if args.seeds_run:
+        result = seeds_summary(args.seeds_run, args.card, args.flags)
+        print(json.dumps({k: v for k, v in result.items() if k != "startup"}))
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=1)
+        return
+    if not args.folder:
+        p.error("FOLDER or --seeds_run is needed")
     printed = {int(k): float(v) for k, v in (x.split("=") for x in args.printed)}
     result = summarise(args.folder, args.card, printed, args.flags)
     print(json.dumps({k: v for k, v in result.items() if k != "runs"}))

@@ -57,3 +57,35 @@ def test_target_summary_reads_each_seed_and_states_its_interval(tmp_path):
         "source": "printed line",
         "startup": {"first_row": 30.0},
     }
+
+
+def test_seeds_summary_gives_each_runs_time_and_the_last(tmp_path):
+    import json
+
+    from benchmarks.target_summary import seeds_summary
+
+    rows = [
+        {"step": 100, "wall_time": 20.0, "chunk_seconds": 9.0},
+        {
+            "step": 200,
+            "wall_time": 30.0,
+            "chunk_seconds": 2.0,
+            "eval_wall_time": 31.5,
+            "eval/success_rate": [0.95, 0.5],
+            "solved_wall_time": [31.5, None],
+        },
+        {
+            "step": 300,
+            "wall_time": 40.0,
+            "chunk_seconds": 2.0,
+            "eval_wall_time": 41.5,
+            "eval/success_rate": [0.97, 0.8],
+            "stopped_by": "max_seconds",
+        },
+    ]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = seeds_summary(str(tmp_path), "card", "--seeds 2")
+    assert out["time_to_solve_s"] == [31.5, None] and out["solved"] == "1 of 2"
+    assert out["all_solved_at_s"] is None and out["stopped_by"] == "max_seconds"
+    assert out["last_eval_success"] == [0.97, 0.8] and out["eval_seconds_median"] == 1.5
+    assert out["first_row_s"] == 20.0 and out["row_seconds_median"] == 2.0
