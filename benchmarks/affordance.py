@@ -105,7 +105,7 @@ def episode_trace(trainer, actor, sweep, box_mass, key, noise: float, tank_field
     import jax
     import jax.numpy as jnp
 
-    env = trainer.envs_for(sweep)[1]  # inference mode: a decoupled arm keeps simulating
+    env = trainer.eval_env_for(sweep)  # inference mode: a decoupled arm keeps simulating
     task = env.unwrapped
     rule = trainer.success_rule
     n = box_mass.shape[0]

@@ -283,7 +283,10 @@ def test_programs_compiled_in_the_background_equal_the_jitted_ones(runs, tmp_pat
     learner = LearnerConfig(batch_size=8, buffer_capacity=64, **SMALL)
     trainer = Trainer(_tiny(16, eval_envs=2, **runs), learner)
     key = jax.random.PRNGKey(7)
-    assert "eval_env" not in vars(trainer)  # built where the evaluation is traced
+    trainer.init_runs()
+    # Built where the evaluation is traced, outside the other programs' traces (a model built
+    # inside one would become that trace's values).
+    assert "eval_env" not in vars(trainer)
     programs = trainer.compile_programs(key)
     a, b = programs.init(), trainer.init_runs()
     if a.sweep is None:

@@ -610,7 +610,7 @@ def startup_line(rec: dict) -> str:
     return (
         f"nebjax: first row at {rec['first_row']:.1f} s: trainer built at "
         f"{rec['trainer_built']:.1f} s, traced at {rec['traced']:.1f} s, compiles "
-        f"({compiles} s, side by side) done at {rec.get('chunk_compiled', 0):.1f} s"
+        f"({compiles} s) done at {rec.get('chunk_compiled', 0):.1f} s"
     )
 
 

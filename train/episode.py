@@ -18,7 +18,7 @@ def _program(trainer, sweep: float | None, length: int):
     import jax
     import jax.numpy as jnp
 
-    env = trainer.envs_for(sweep)[1]  # inference mode; a swept run: its own value
+    env = trainer.eval_env_for(sweep)  # inference mode; a swept run: its own value
     markers = getattr(env.unwrapped, "render_markers", lambda state: [])
 
     def record(state) -> dict:

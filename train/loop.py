@@ -372,17 +372,25 @@ class Trainer:
         """The evaluation env: the task in inference mode, on ``eval_physics`` where set, with
         the task's treatment of an empty tank (decouple and go on, by default)."""
         on_depletion = envs.spec(self.config.env).eval_on_depletion
-        return envs.make(
-            self.config.env, mode="inference", on_depletion=on_depletion, **self._eval_overrides
-        )
+        # Where it is first asked for inside a trace, its model is still made of concrete
+        # arrays, not of that trace's values.
+        with jax.ensure_compile_time_eval():
+            return envs.make(
+                self.config.env, mode="inference", on_depletion=on_depletion, **self._eval_overrides
+            )
 
     # ---- state -------------------------------------------------------------------------
-    def envs_for(self, sweep: jax.Array | None):
-        """(training env, evaluation env) with this run's value of the swept tank field."""
+    def env_for(self, sweep: jax.Array | None):
+        """The training env with this run's value of the swept tank field."""
         if sweep is None or self.config.sweep_group != "tank":
-            return self.env, self.eval_env
-        values = {self.config.sweep_field: sweep}
-        return with_tank(self.env, **values), with_tank(self.eval_env, **values)
+            return self.env
+        return with_tank(self.env, **{self.config.sweep_field: sweep})
+
+    def eval_env_for(self, sweep: jax.Array | None):
+        """The evaluation env with this run's value of the swept tank field."""
+        if sweep is None or self.config.sweep_group != "tank":
+            return self.eval_env
+        return with_tank(self.eval_env, **{self.config.sweep_field: sweep})
 
     def learner_for(self, sweep: jax.Array | None) -> tuple[LearnerConfig, DDPG]:
         """The learner's settings and DDPG with this run's value of a swept learner field
@@ -411,7 +419,7 @@ class Trainer:
     def init(self, key: jax.Array, sweep: jax.Array | None = None) -> LoopState:
         k_agent, k_env, k_run = jax.random.split(key, 3)
         agent = self.ddpg.init(k_agent)
-        env = self.envs_for(sweep)[0]
+        env = self.env_for(sweep)
         env_state = env.reset(jax.random.split(k_env, self.config.num_envs))
         example = Transition(
             obs=jnp.zeros((self.obs_size,)),
@@ -567,6 +575,7 @@ class Trainer:
         init_done = pool.submit(compiled, "init", lowered("init", init))
         keys = self.eval_keys(eval_key)
         if evaluate:
+            self.eval_env  # noqa: B018 (built here, outside the trace: its model is a constant)
             ev = traced("eval", self.evaluate_fn(), state.agent.actor, keys, state.sweep)
             ev = lowered("eval", ev)
 
@@ -657,7 +666,7 @@ class Trainer:
         with jax.named_scope("explore"):
             action, noise = self.explore(ls, state.obs, k_act)
         with jax.named_scope("env_step"):
-            nstate = self.envs_for(ls.sweep)[0].step(state, action)
+            nstate = self.env_for(ls.sweep).step(state, action)
         truncated = nstate.info["truncation"]
         done = nstate.done
         terminated = done * (1.0 - truncated)
@@ -737,7 +746,7 @@ class Trainer:
         task without a rule reports none.
         """
         n, length = self.config.eval_envs, self.episode_length
-        env = self.envs_for(sweep)[1]
+        env = self.eval_env_for(sweep)
         rule = self.success_rule
         state = jax.vmap(env.reset)(jax.random.split(key, n))
 
