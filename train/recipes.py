@@ -54,7 +54,7 @@ class Recipe:
 RECIPES: dict[str, Recipe] = {
     # 8 x 8,192 gradient steps per iteration of 1024 envs on the "fast" physics, judged on the
     # budgeted "default": 3 of 3 seeds by 4.1M steps on an H100, where 2 x 32,768 had not.
-    # Evaluations (about 1 s each) start at 2.048M steps: no run passed the rule before 3.07M.
+    # Evaluations (about 1 s each) start at 2.048M steps: no recorded run passed before 3.07M.
     "reacher2d": Recipe(
         train={
             "num_envs": 1024,
