@@ -326,6 +326,62 @@ def mj_model_with_masses(env: Arm1D, box_mass) -> mujoco.MjModel:
     return m
 
 
+def _arm_touches(env: Arm1D, d: mujoco.MjData, box: int = 0) -> bool:
+    """Whether the arm is in contact with box ``box`` (0: the ``+pi/4`` one) in MuJoCo C."""
+    for i in range(d.ncon):
+        geoms = (d.contact[i].geom1, d.contact[i].geom2)
+        if env.arm_geom in geoms and env.box_geoms[box] in geoms and d.contact[i].dist < 0:
+            return True
+    return False
+
+
+def full_torque_push(env: Arm1D, mass: float, steps: int = 200, ctrl: float = 1.0) -> dict:
+    """Constant ``ctrl`` from the reset pose at rest with the ``+pi/4`` box of ``mass`` kg:
+    per control step the arm angle before and after, the joint torque and whether the arm
+    touches that box; stops at the first step that reaches the target (``D`` below the
+    task's success distance)."""
+    m = mj_model_with_masses(env, [mass, 1.0])
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    box = env.box_bodies[0]
+    rec = {"q_prev": [], "q_next": [], "torque": [], "contact": [], "box_path": 0.0}
+    reached = False
+    for _ in range(steps):
+        q_prev, xy = float(d.qpos[0]), d.xpos[box, :2].copy()
+        d.ctrl[0] = ctrl
+        touched = False
+        for _ in range(env.n_substeps):
+            mujoco.mj_step(m, d)
+            touched |= _arm_touches(env, d)
+        rec["box_path"] += float(np.linalg.norm(d.xpos[box, :2] - xy))
+        rec["q_prev"].append(q_prev)
+        rec["q_next"].append(float(d.qpos[0]))
+        rec["torque"].append(float(d.actuator_force[0]))
+        rec["contact"].append(touched)
+        if float(env.distance(d.qpos[0])) < env.config.success_distance:
+            reached = True
+            break
+    out = {k: np.asarray(v) for k, v in rec.items() if k != "box_path"}
+    out["box_path"], out["reached"] = rec["box_path"], reached
+    return out
+
+
+def reaches_target(env: Arm1D, mass: float) -> bool:
+    """Full torque from the reset pose: does the arm push the ``+pi/4`` box (of ``mass`` kg)
+    out of its way and reach the target within one episode?"""
+    return full_torque_push(env, mass)["reached"]
+
+
+def push_limit(env: Arm1D, lo: float = 0.2, hi: float = 8.0, resolution: float = 0.02) -> float:
+    """Heaviest ``+pi/4`` box the arm still pushes through at full torque, by bisection (kg)."""
+    if not reaches_target(env, lo) or reaches_target(env, hi):
+        raise ValueError(f"push_limit: the limit is not between {lo} and {hi} kg")
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if reaches_target(env, mid) else (lo, mid)
+    return lo
+
+
 @dataclasses.dataclass(frozen=True)
 class ReachTarget:
     """Reach the target before the tank empties.

@@ -23,6 +23,8 @@ from envs.arm1d import (
     Arm1DConfig,
     ReachTarget,
     mj_model_with_masses,
+    push_limit,
+    reaches_target,
 )
 
 # The batch of the parity and per-env-mass tests: the +pi/4 box (the one the arm pushes under
@@ -298,30 +300,6 @@ def test_per_env_masses_differ_inside_one_vmapped_batch():
     assert np.all(np.abs(pushed[1:] - c_pushed[0]) > 5 * tol[1:])
 
 
-def _reaches_target(env, mass: float, steps: int = 200) -> bool:
-    """Full torque from the reset pose at rest: does the arm push the +pi/4 box (of ``mass``
-    kg) out of its way and reach the target (D < success_distance) within one episode?"""
-    m = mj_model_with_masses(env, [mass, 1.0])
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    for _ in range(steps):
-        d.ctrl[0] = 1.0
-        for _ in range(env.n_substeps):
-            mujoco.mj_step(m, d)
-        if abs(math.cos(env.config.target_angle) - math.cos(d.qpos[0])) < 0.01:
-            return True
-    return False
-
-
-def _push_limit(env, lo: float = 0.2, hi: float = 8.0, resolution: float = 0.02) -> float:
-    """Heaviest +pi/4 box the arm still pushes through at full torque, by bisection (kg)."""
-    assert _reaches_target(env, lo) and not _reaches_target(env, hi)
-    while hi - lo > resolution:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _reaches_target(env, mid) else (lo, mid)
-    return lo
-
-
 def test_push_limit_at_full_torque():
     """The thesis: "the robot is capable of displacing a maximum mass of 3 kg when the motor
     exerts the maximum torque of 3 N m".
@@ -337,15 +315,15 @@ def test_push_limit_at_full_torque():
     is at 0.71 m). The thesis's 3 kg is the same balance with the lever at the arm's tip:
     (3 - 0.5) / (0.1 * 9.81 * 0.85) = 3.0 kg.
     """
-    elliptic = _push_limit(_task())
-    pyramidal = _push_limit(Arm1D(friction_cone="pyramidal"))
+    elliptic = push_limit(_task())
+    pyramidal = push_limit(Arm1D(friction_cone="pyramidal"))
     print(f"push limit at 3 N m: elliptic cone {elliptic:.2f} kg, pyramidal {pyramidal:.2f} kg")
     assert 3.4 < elliptic < 4.0
     assert 4.7 < pyramidal < 5.5
     # Part of the U(0.2, 4) draw cannot be pushed through at all (the thesis's setting:
     # masses above the limit force the other way round), and light boxes can.
     assert elliptic < Arm1DConfig().box_mass_max
-    assert _reaches_target(_task(), 1.0) and not _reaches_target(_task(), 4.0)
+    assert reaches_target(_task(), 1.0) and not reaches_target(_task(), 4.0)
 
 
 def _eq_5_4(distance, e_in, e_out, energy, depleted, depleted_before, success):
