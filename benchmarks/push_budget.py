@@ -45,6 +45,8 @@ from envs.arm1d import Arm1D, full_torque_push, push_limit
 from nebjax.tank import energy_out, tank_init, tank_step
 
 GRAVITY = 9.81
+# The masses (kg) whose full-torque pushes are recorded: the U(0.2, 4) draw's range.
+MASSES = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 
 
 def charges(env: Arm1D, push: dict, braking_coefficient: float) -> dict:
@@ -275,7 +277,7 @@ def _measured_lines(rec: dict) -> list[str]:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
-    p.add_argument("--masses", default="0.5,1,1.5,2,2.5,3,3.5,4")
+    p.add_argument("--masses", default=",".join(f"{m:g}" for m in MASSES))
     p.add_argument("--ks", default="1.5,2.0,2.5")
     p.add_argument("--push_energy", default="", help="a benchmarks.push_energy file")
     args = p.parse_args(argv)

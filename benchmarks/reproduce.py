@@ -518,11 +518,12 @@ def item_table52(
         raise Unfinished(_progress(run_dir))
     s = json.load(open(stale))
     train_seconds = _add_train_seconds(out, s["train_seconds"] or 0.0)
-    return _table52_summary(s, train_seconds)
+    return _table52_summary(s, train_seconds, out)
 
 
-def _table52_summary(s: dict, train_seconds: float | None) -> dict:
-    """The item's result from a study's ``soft_limit.json``."""
+def _table52_summary(s: dict, train_seconds: float | None, out: str) -> dict:
+    """The item's result from a study's ``soft_limit.json``, with why the limit does or does
+    not move with K (:func:`table52_explanation`)."""
     from benchmarks import affordance
 
     parts, close = [], []
@@ -555,8 +556,26 @@ def _table52_summary(s: dict, train_seconds: float | None) -> dict:
         "actor_steps": s["actor_steps"],
         "train_seconds": train_seconds,
         "measure_seconds": s["measure_seconds"],
-        "files": ["soft_limit.json", "push_share.png", affordance.POLICIES],
+        "files": ["soft_limit.json", "push_share.png", affordance.POLICIES, "push_budget.json"],
+        "explanation": table52_explanation(tuple(s["per_k"]), out),
     }
+
+
+def table52_explanation(ks: tuple[str, ...], out: str) -> list[str]:
+    """:mod:`benchmarks.push_budget`'s figures for the study's K values (MuJoCo C, seconds):
+    the motor's limit, the braking charge, what K feeds over a push, and, where ``out``
+    holds a :mod:`benchmarks.push_energy` file of the study's actors (``push_energy.json``),
+    their pushes' energy; also written to ``out/push_budget.json``."""
+    from benchmarks import push_budget
+    from train.api import atomic_json
+
+    measured = os.path.join(out, "push_energy.json")
+    rec = push_budget.budget(
+        push_budget.MASSES, [float(k) for k in ks], measured if os.path.exists(measured) else ""
+    )
+    rec["summary"] = push_budget.summary_lines(rec)
+    atomic_json(os.path.join(out, "push_budget.json"), rec)
+    return rec["summary"]
 
 
 def _goes_round_past_limit(run: dict) -> bool:
@@ -579,7 +598,7 @@ def _table52_result(out: str, reuse: str) -> dict:
     last = rows[-1] if rows else {}
     # The training's own wall-clock where it ran in one sitting (each sitting counts from 0).
     seconds = max(last.get("wall_time", 0.0), last.get("eval_wall_time", 0.0)) or None
-    result = _table52_summary(s, None)
+    result = _table52_summary(s, None, out)
     result["reused"] = {
         "from": reuse,
         "device": s["device"],
@@ -786,6 +805,8 @@ def report(
         if not r:
             continue
         lines += ["", f"## {item}", "", r["value"] + ".", ""]
+        if r.get("explanation"):
+            lines += [f"- {x}" for x in r["explanation"]] + [""]
         for name in r.get("files", []):
             if name.endswith(".png"):
                 lines.append(f"![{name}]({item}/{name})")

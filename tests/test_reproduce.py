@@ -229,6 +229,12 @@ def test_reuse_builds_table52_from_a_study_with_the_recipes_training(tmp_path, t
     assert result["reused"]["training_last_wall_seconds"] == 400.0
     for name in result["files"]:
         assert (out / "table5.2" / name).exists(), name
+    # Why the limit does not move with K, from the arm's physics (benchmarks.push_budget).
+    budget = json.loads((out / "table5.2" / "push_budget.json").read_text())
+    assert sorted(budget["travel_feed_j"]) == sorted(str(float(k)) for k in study["per_k"])
+    report = (out / "report.md").read_text().split("## table5.2", 1)[1]
+    assert f"at most {budget['motor_limit_kg']:.2f} kg out of its way" in report
+    assert "braking-branch step at full torque is charged 9 J" in report
 
 
 def _edit_json(path, edit):
