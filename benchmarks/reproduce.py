@@ -68,7 +68,7 @@ from benchmarks.common import (
     write_json,
 )
 from train.params import BEST, read_params, shapes, write_params
-from train.result import cut_off, has_checkpoint, reaches, read_config, read_rows
+from train.result import cut_off, has_checkpoint, read_config, read_rows
 
 ITEMS = ("fig4.6-4.7", "fig4.8", "fig4.9", "fig4.10", "table5.2", "fig6.2")
 
@@ -237,7 +237,9 @@ def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
         "thesis": "the trained arm tracks moving targets in inference (Fig. 4.8; no rate given)",
         "value": f"success under the task's rule: {_ci(mean_interval(success), pct=True)} over "
         f"{len(success)} seeds, {budget['eval_episodes']} episodes each",
-        "verdict": "reproduced" if reaches(np.mean(success), 0.9) else "differs: below 90% success",
+        "verdict": interval_verdict(
+            mean_interval(success), 0.9, "below 90% success (95% interval)", pct=True
+        ),
         "success_rate": success.tolist(),
         "depleted_rate": ev["eval/depleted_rate"].tolist(),
         "files": [],
@@ -710,8 +712,11 @@ def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:
             f"final forward distance, tank minus no tank: {d['difference']:.2f} m "
             f"[{d['low']:.2f}, {d['high']:.2f}]"
         )
-        verdict = (
-            "reproduced" if d["low"] > 0 else "not reproduced: the interval includes 0 or is below"
+        seeds = s.get("seeds") or s.get("runs_per_setting")
+        verdict = interval_verdict(
+            {"n": seeds, "low": d["low"], "high": d["high"], "mean": d["difference"]},
+            0.0,
+            "the tank's runs go less far (95% interval)",
         )
     result = {
         "thesis": "with a 20k-transition buffer the tank's early stopping makes DDPG learn "
@@ -731,25 +736,37 @@ def _above_zero(s: dict) -> bool:
     return s.get("low") is not None and np.isfinite(s["low"]) and s["low"] > 0
 
 
+def interval_verdict(s: dict, threshold: float, differs: str, pct: bool = False) -> str:
+    """The verdict on a claim that a value lies above ``threshold``, from its 95% interval
+    ``s`` (:func:`benchmarks.common.mean_interval`'s keys): "reproduced" where the interval
+    lies above it, ``"differs: " + differs`` where it lies below, and "inconclusive at N
+    seeds" where it includes the threshold or there is no interval (under two seeds)."""
+    n = s.get("n") or 0
+    low, high = s.get("low"), s.get("high")
+    if low is None or high is None or not (np.isfinite(low) and np.isfinite(high)):
+        return f"inconclusive at {n} seeds: no 95% interval"
+    if low > threshold:
+        return "reproduced"
+    if high < threshold:
+        return f"differs: {differs}"
+    shown = f"{100 * threshold:g}%" if pct else f"{threshold:g}"
+    return f"inconclusive at {n} seeds: the 95% interval {_ci(s, pct)} includes {shown}"
+
+
 def training_verdict(highest: float, e_max: float, first, last) -> tuple[str, dict]:
     """Fig. 4.6-4.7: the level never above Emax, and the training return's rise from the first
     to the last chunk (per run) has a 95% interval above zero."""
     rise = mean_interval(np.asarray(last, np.float64) - np.asarray(first, np.float64))
-    wrong = []
-    if highest > e_max:
-        wrong.append(f"the level exceeded Emax ({highest:.3f} > {e_max:g} J)")
-    if not _above_zero(rise):
-        wrong.append("the training return did not rise (95% interval of the rise not above 0)")
-    return ("reproduced" if not wrong else "differs: " + "; ".join(wrong)), rise
+    if highest > e_max:  # a broken safety rule: no interval makes that inconclusive
+        return f"differs: the level exceeded Emax ({highest:.3f} > {e_max:g} J)", rise
+    return interval_verdict(rise, 0.0, "the training return fell (95% interval)"), rise
 
 
 def obstacles_verdict(with_contact, without) -> tuple[str, dict]:
     """Fig. 4.9: per seed, the share of episodes that empty the tank among those touching a box
     minus the share among the others; reproduced when its 95% interval lies above zero."""
     gap = mean_interval(np.asarray(with_contact, np.float64) - np.asarray(without, np.float64))
-    if _above_zero(gap):
-        return "reproduced", gap
-    return "differs: touching a box does not empty the tank more often (95% interval)", gap
+    return interval_verdict(gap, 0.0, "touching a box empties the tank less often", True), gap
 
 
 def power_verdict(k8, k1000) -> tuple[str, dict]:
@@ -760,9 +777,7 @@ def power_verdict(k8, k1000) -> tuple[str, dict]:
     else:
         w = welch_interval(k1000, k8)
         gap = {"n": int(k8.size), "mean": w["difference"], "low": w["low"], "high": w["high"]}
-    if _above_zero(gap):
-        return "reproduced", gap
-    return "differs: K = 8 does not use less power (Welch 95% interval)", gap
+    return interval_verdict(gap, 0.0, "K = 8 uses more power (Welch 95% interval)"), gap
 
 
 def _ci(s: dict, pct: bool = False) -> str:

@@ -95,19 +95,41 @@ def test_study_settings_are_refused_before_compiling():
 
 
 def test_reproduce_verdicts_need_a_95_interval_not_just_the_means():
+    """Reproduced where the 95% interval lies on the thesis's side, differs where it lies on
+    the other, inconclusive at N seeds where it straddles the threshold or is missing."""
     from benchmarks import reproduce
 
     rising, flat = ([-100, -120, -90], [-20, -30, -25]), ([-50, -40, -60], [-10, -90, -55])
+    falling = ([-20, -30, -25], [-100, -120, -90])
     assert reproduce.training_verdict(9.9, 10.0, *rising)[0] == "reproduced"
     assert "exceeded Emax" in reproduce.training_verdict(10.5, 10.0, *rising)[0]
-    assert "did not rise" in reproduce.training_verdict(9.9, 10.0, *flat)[0]  # rises 40, -50, 5
+    assert reproduce.training_verdict(9.9, 10.0, *flat)[0].startswith(
+        "inconclusive at 3 seeds: the 95% interval"
+    )  # rises 40, -50, 5
+    assert "return fell" in reproduce.training_verdict(9.9, 10.0, *falling)[0]
     assert reproduce.obstacles_verdict([0.9, 0.8, 0.95], [0.05, 0.1, 0.0])[0] == "reproduced"
     # Mean above, interval not: two seeds of 0.9 - 0.0 and 0.1 - 0.05.
-    assert reproduce.obstacles_verdict([0.9, 0.1], [0.0, 0.05])[0].startswith("differs")
-    assert reproduce.obstacles_verdict([0.9, np.nan], [0.05, 0.1])[0].startswith("differs")
+    verdict = reproduce.obstacles_verdict([0.9, 0.1], [0.0, 0.05])[0]
+    assert verdict.startswith("inconclusive at 2 seeds") and "includes 0%" in verdict
+    assert reproduce.obstacles_verdict([0.0, 0.05, 0.02], [0.5, 0.6, 0.55])[0].startswith(
+        "differs: touching a box empties the tank less often"
+    )
+    assert reproduce.obstacles_verdict([0.9, np.nan], [0.05, 0.1])[0] == (
+        "inconclusive at 1 seeds: no 95% interval"
+    )
     verdict, gap = reproduce.power_verdict([0.5, 0.6, 0.4], [4.0, 4.2, 3.9])
     assert verdict == "reproduced" and gap["mean"] == pytest.approx(3.5333, abs=1e-3)
-    assert reproduce.power_verdict([0.5], [4.0])[0].startswith("differs")
+    assert reproduce.power_verdict([4.0, 4.2, 3.9], [0.5, 0.6, 0.4])[0].startswith("differs")
+    assert reproduce.power_verdict([0.5], [4.0])[0].startswith("inconclusive")
+    # Fig. 4.8's 90%: the flip between cards (90.1% against 87.1% [57.8, 116.4]) reads the
+    # same on both sides of the threshold.
+    wide = {"n": 3, "mean": 0.871, "low": 0.578, "high": 1.164}
+    assert reproduce.interval_verdict(wide, 0.9, "below", pct=True).startswith(
+        "inconclusive at 3 seeds: the 95% interval 87.1% [57.8%, 116.4%] includes 90%"
+    )
+    assert reproduce.interval_verdict({**wide, "mean": 0.901}, 0.9, "below").startswith(
+        "inconclusive"
+    )
 
 
 def test_chunk_power_is_energy_over_duration_per_run_and_plots(tmp_path):
