@@ -712,7 +712,7 @@ def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:
             f"final forward distance, tank minus no tank: {d['difference']:.2f} m "
             f"[{d['low']:.2f}, {d['high']:.2f}]"
         )
-        seeds = s.get("seeds") or s.get("runs_per_setting")
+        seeds = s.get("config", {}).get("seeds")
         verdict = interval_verdict(
             {"n": seeds, "low": d["low"], "high": d["high"], "mean": d["difference"]},
             0.0,
