@@ -81,6 +81,7 @@ BUDGETS = {
         "reacher": ["--seeds", "3"],
         "power": ["--seeds", "4", "--total_steps", "4096000"],
         "eval_episodes": 1000,
+        "power_episodes": 256,
         "video": (480, 360),
         "table5.2": [],
         "table5.2_measure": [],
@@ -92,6 +93,7 @@ BUDGETS = {
         "power": ["--seeds", "2", "--num_envs", "8", "--total_steps", "64", "--log_every", "32"]
         + ["--eval_every", "0", *_TINY],
         "eval_episodes": 4,
+        "power_episodes": 2,
         "video": (96, 72),
         "table5.2": ["--seeds", "1", "--num_envs", "8", "--total_steps", "64", "--log_every"]
         + ["32", "--eval_every", "64", "--eval_envs", "4", *_TINY],  # the best actor's eval
@@ -419,8 +421,25 @@ def item_power(
         "power_k8": power[:seeds].tolist(),
         "power_k1000": power[seeds:].tolist(),
         "train_seconds": seconds,
-        "files": ["power.png", "tank.png"],
+        "files": ["power.png", "tank.png", "power_budget.json"],
+        "explanation": power_explanation(out, run_dir, budget["power_episodes"]),
     }
+
+
+def power_explanation(out: str, run_dir: str, episodes: int) -> list[str]:
+    """:mod:`benchmarks.power_budget`'s figures: the power of actions no policy chose, and
+    this item's power early in learning against its last half; also written to
+    ``out/power_budget.json``."""
+    from benchmarks import power_budget
+    from train.api import atomic_json
+
+    rec = {
+        "settings": power_budget.rollouts(power_budget.SETTINGS, episodes),
+        "item": power_budget.item_power(run_dir),
+    }
+    rec["summary"] = power_budget.summary_lines(rec)
+    atomic_json(os.path.join(out, "power_budget.json"), rec)
+    return rec["summary"]
 
 
 def chunk_power(rows: list[dict], runs: int, dt: float) -> np.ndarray:
