@@ -13,10 +13,12 @@ Everything here is MuJoCo C (float64) on the task's own model (``envs/assets/arm
 - per mass, the constant-full-torque push (``pushes``): whether it reaches the target, the
   arm angles at which it touches the box first and last, the work the push cannot avoid
   (the joint's frictionloss over the arm's travel to the target plus the box's sliding
-  friction ``mu M g`` times the distance the box slid; ``friction_work_j``), the energy
-  the tank charges it (``energy_out_j``) and, per K, what the potential feeds while the arm
-  is in contact (``contact_feed_j``) and whether the tank empties on the way
-  (``depleted``).
+  friction ``mu M g`` times the distance the box slid; ``friction_work_j``), what the tank
+  charges it up to its last step touching the box (``clear_energy_j``; the braking-branch
+  steps among those touching it: ``braking_steps_in_contact`` of ``contact_steps``) and,
+  per K, what the potential feeds over the contact span (``contact_feed_j``) and the step
+  at which the task's tank, started at ``E0``, empties (``depleted_at_step``, None if it
+  does not before the target).
 - per K, the feeding over the arm's whole travel to the target, ``K (D(0) - D(q_target))``
   (at most ``Emax`` can be held at once).
 - with ``--push_energy`` (a :mod:`benchmarks.push_energy` file of the trained actors), the
@@ -49,7 +51,7 @@ GRAVITY = 9.81
 MASSES = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 
 
-def charges(env: Arm1D, push: dict, braking_coefficient: float) -> dict:
+def charges(push: dict, braking_coefficient: float) -> dict:
     """What the tank charges a recorded push up to the last step touching the box (Eq.
     3.3-3.4, :func:`nebjax.tank.energy_out`), and how much of it in the braking branch."""
     touching = np.flatnonzero(push["contact"])
@@ -118,7 +120,7 @@ def push_record(env: Arm1D, mass: float, ks, base_tank) -> dict:
         "contact_to_rad": q_b,
         "box_path_m": push["box_path"],
         "friction_work_j": friction_work,
-        **charges(env, push, float(base_tank.braking_coefficient)),
+        **charges(push, float(base_tank.braking_coefficient)),
         "per_k": {},
     }
     for k in ks:
