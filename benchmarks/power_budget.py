@@ -96,7 +96,12 @@ def item_power(run_dir: str) -> dict:
 
     rows, config = read_rows(run_dir), read_config(run_dir)
     seeds = config["train"]["seeds"]
-    values = [float(v) for v in config["train"]["sweep"].split("=", 1)[1].split(",")]
+    sweep = config["train"].get("sweep", "")
+    if not sweep.startswith("k="):
+        raise ValueError(
+            f"{run_dir}: not a Fig. 4.10 run (a --sweep k=...), its sweep is {sweep!r}"
+        )
+    values = [float(v) for v in sweep.split("=", 1)[1].split(",")]
     dt = envs.make("reacher2d", neb=False).dt
     power = chunk_power(rows, seeds * len(values), dt)
     out = {}
@@ -155,7 +160,10 @@ def main(argv=None) -> None:
         "settings": rollouts(SETTINGS, args.episodes),
     }
     if args.run:
-        rec["item"] = item_power(args.run)
+        try:
+            rec["item"] = item_power(args.run)
+        except ValueError as e:
+            p.error(f"--run: {e}")
     rec["summary"] = summary_lines(rec)
     print("\n".join(rec["summary"]))
     with open(args.out, "w") as f:
