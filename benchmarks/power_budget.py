@@ -154,16 +154,19 @@ def main(argv=None) -> None:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.run and not os.path.exists(os.path.join(args.run, "metrics.jsonl")):
         p.error(f"--run {args.run}: no metrics.jsonl there")
+    item = None
+    if args.run:  # read (and refused) before anything is compiled
+        try:
+            item = item_power(args.run)
+        except ValueError as e:
+            p.error(f"--run: {e}")
     rec = {
         "device": device_info(),
         "episodes": args.episodes,
         "settings": rollouts(SETTINGS, args.episodes),
     }
-    if args.run:
-        try:
-            rec["item"] = item_power(args.run)
-        except ValueError as e:
-            p.error(f"--run: {e}")
+    if item is not None:
+        rec["item"] = item
     rec["summary"] = summary_lines(rec)
     print("\n".join(rec["summary"]))
     with open(args.out, "w") as f:
