@@ -89,9 +89,23 @@ def rollouts(settings, episodes: int, steps: int = 200, k: float = 1000.0) -> di
     return out
 
 
+def chunk_power(rows: list[dict], runs: int, dt: float) -> np.ndarray:
+    """``(chunks, runs)`` average power (W) of each logged chunk's finished episodes: their
+    energy out over their duration (episode length x control period ``dt``)."""
+
+    def per_run(value):  # a single-run log holds one value for every run
+        return np.broadcast_to(np.asarray(value, np.float64), (runs,))
+
+    return np.stack(
+        [
+            per_run(r["episode_energy_out"]) / np.maximum(per_run(r["episode_length"]) * dt, 1e-9)
+            for r in rows
+        ]
+    )
+
+
 def item_power(run_dir: str) -> dict:
     """The Fig. 4.10 item's power per K: its first logged chunk and its last half."""
-    from benchmarks.reproduce import chunk_power
     from train.result import read_config, read_rows
 
     rows, config = read_rows(run_dir), read_config(run_dir)

@@ -405,6 +405,8 @@ def item_power(
     import envs
 
     dt = envs.make("reacher2d", neb=False).dt  # the control period (2 x 0.05 s)
+    from benchmarks.power_budget import chunk_power
+
     per_chunk = chunk_power(rows, runs, dt)  # (chunks, runs)
     # Average power per episode while learning, over the last half of the logged chunks.
     power = per_chunk[len(rows) // 2 :].mean(axis=0)
@@ -440,18 +442,6 @@ def power_explanation(out: str, run_dir: str, episodes: int) -> list[str]:
     rec["summary"] = power_budget.summary_lines(rec)
     atomic_json(os.path.join(out, "power_budget.json"), rec)
     return rec["summary"]
-
-
-def chunk_power(rows: list[dict], runs: int, dt: float) -> np.ndarray:
-    """``(chunks, runs)`` average power (W) of each logged chunk's finished episodes: their
-    energy out over their duration (episode length x control period ``dt``)."""
-    return np.stack(
-        [
-            _per_run(r["episode_energy_out"], runs)
-            / np.maximum(_per_run(r["episode_length"], runs) * dt, 1e-9)
-            for r in rows
-        ]
-    )
 
 
 def plot_power(path: str, steps, power: np.ndarray, seeds: int) -> None:

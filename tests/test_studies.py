@@ -133,13 +133,13 @@ def test_reproduce_verdicts_need_a_95_interval_not_just_the_means():
 
 
 def test_chunk_power_is_energy_over_duration_per_run_and_plots(tmp_path):
-    from benchmarks import reproduce
+    from benchmarks import power_budget, reproduce
 
     rows = [  # two runs per row, then one value for every run (a single-run log's form)
         {"step": 10, "episode_energy_out": [2.0, 8.0], "episode_length": [10, 20]},
         {"step": 20, "episode_energy_out": 3.0, "episode_length": 30},
     ]
-    power = reproduce.chunk_power(rows, runs=2, dt=0.1)
+    power = power_budget.chunk_power(rows, runs=2, dt=0.1)
     np.testing.assert_allclose(power, [[2.0, 4.0], [1.0, 1.0]])
     reproduce.plot_power(str(tmp_path / "power.png"), [10, 20], power, seeds=1)
     assert (tmp_path / "power.png").stat().st_size > 0
