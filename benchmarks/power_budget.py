@@ -22,7 +22,6 @@ over the last half of training, where the item averages.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 import jax
@@ -30,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from benchmarks.common import device_info
+from benchmarks.common import device_info, write_json
 
 # The thesis's average power for K = 1000 "in the beginning" of learning (Fig. 4.10), W.
 THESIS_POWER_W = 4.0
@@ -183,8 +182,7 @@ def main(argv=None) -> None:
         rec["item"] = item
     rec["summary"] = summary_lines(rec)
     print("\n".join(rec["summary"]))
-    with open(args.out, "w") as f:
-        json.dump(rec, f, indent=1)
+    write_json(args.out, rec)
 
 
 if __name__ == "__main__":

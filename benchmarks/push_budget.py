@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 
 import envs
-from benchmarks.common import device_info
+from benchmarks.common import device_info, write_json
 from envs.arm1d import Arm1D, full_torque_push, push_limit
 from nebjax.tank import energy_out, tank_init, tank_step
 
@@ -295,8 +295,7 @@ def main(argv=None) -> None:
     rec = {"device": device_info(), **budget(masses, ks, args.push_energy)}
     rec["summary"] = summary_lines(rec)
     print("\n".join(rec["summary"]))
-    with open(args.out, "w") as f:
-        json.dump(rec, f, indent=1)
+    write_json(args.out, rec)
 
 
 if __name__ == "__main__":

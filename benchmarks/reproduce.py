@@ -433,14 +433,13 @@ def power_explanation(out: str, run_dir: str, episodes: int) -> list[str]:
     this item's power early in learning against its last half; also written to
     ``out/power_budget.json``."""
     from benchmarks import power_budget
-    from train.api import atomic_json
 
     rec = {
         "settings": power_budget.rollouts(power_budget.SETTINGS, episodes),
         "item": power_budget.item_power(run_dir),
     }
     rec["summary"] = power_budget.summary_lines(rec)
-    atomic_json(os.path.join(out, "power_budget.json"), rec)
+    write_json(os.path.join(out, "power_budget.json"), rec)
     return rec["summary"]
 
 
@@ -578,14 +577,13 @@ def table52_explanation(ks: tuple[str, ...], out: str) -> list[str]:
     holds a :mod:`benchmarks.push_energy` file of the study's actors (``push_energy.json``),
     their pushes' energy; also written to ``out/push_budget.json``."""
     from benchmarks import push_budget
-    from train.api import atomic_json
 
     measured = os.path.join(out, "push_energy.json")
     rec = push_budget.budget(
         push_budget.MASSES, [float(k) for k in ks], measured if os.path.exists(measured) else ""
     )
     rec["summary"] = push_budget.summary_lines(rec)
-    atomic_json(os.path.join(out, "push_budget.json"), rec)
+    write_json(os.path.join(out, "push_budget.json"), rec)
     return rec["summary"]
 
 
