@@ -9,6 +9,7 @@
 # (XLA's per-pass times for each program), flags (the default command, short, per XLA_FLAGS),
 # seeds8 (the default command with --seeds 8, cold), warm (its first row cold, then warm),
 # putmodel (mjx.put_model's cost, benchmarks/put_model.py). A JAX_DEFAULT_MATMUL_PRECISION
+# (BF16_BF16_F32: bfloat16 dots on a GPU; "bfloat16" only means DEFAULT, TF32 there)
 # set for the script (the learner's dots: the physics keeps float32) is named in the flags
 # that target and seeds8 record; SEEDS8_NAME names seeds8's summary.
 set -uo pipefail

@@ -252,6 +252,17 @@ class Arm1D(MjxEnv):
         xy = data.xpos[self.box_bodies, :2]
         return jnp.linalg.norm(xy - jnp.asarray(self.box_start, xy.dtype), axis=-1)
 
+    def arm_touches(self, data: mjx.Data) -> jax.Array:
+        """Whether the arm is in contact with each box (``(2,)`` bool, the ``+pi/4`` box
+        first) in ``data``: a contact between the arm's geom and the box's with ``dist < 0``,
+        as :func:`_arm_touches` reads MuJoCo C's. After a step the contacts are those of its
+        last substep; after a reset (no collision run yet) there are none."""
+        c = data._impl.contact  # MJX keeps the contacts with its JAX implementation's fields
+        pair = lambda a, b: ((c.geom1 == a) & (c.geom2 == b)) | ((c.geom1 == b) & (c.geom2 == a))  # noqa: E731
+        return jnp.stack(
+            [jnp.any(pair(self.arm_geom, int(g)) & (c.dist < 0)) for g in self.box_geoms]
+        )
+
     def reset(self, rng: jax.Array) -> State:
         c = self.config
         box_mass = jax.random.uniform(rng, (2,), minval=c.box_mass_min, maxval=c.box_mass_max)

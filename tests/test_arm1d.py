@@ -22,6 +22,7 @@ from envs.arm1d import (
     Arm1D,
     Arm1DConfig,
     ReachTarget,
+    _arm_touches,
     mj_model_with_masses,
     push_limit,
     reaches_target,
@@ -324,6 +325,33 @@ def test_push_limit_at_full_torque():
     # masses above the limit force the other way round), and light boxes can.
     assert elliptic < Arm1DConfig().box_mass_max
     assert reaches_target(_task(), 1.0) and not reaches_target(_task(), 4.0)
+
+
+def test_arm_touches_reads_the_contacts_mujoco_c_has():
+    """Along 40 full-torque steps from rest with a 2 kg + box in MuJoCo C (the arm pushes it
+    aside, swings on round and meets the - box), each step's state carried into MJX
+    (``mjx.put_data``) touches each box exactly when MuJoCo C's contacts say so; a reset's
+    state touches neither."""
+    env = _task()
+    m = mj_model_with_masses(env, [2.0, 1.0])
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    touches = jax.jit(env.arm_touches)
+    assert not np.any(touches(env.reset(jax.random.PRNGKey(0)).pipeline_state))
+    got, want = [], []
+    for _ in range(40):
+        d.ctrl[0] = 1.0
+        for _ in range(env.n_substeps):
+            mujoco.mj_step(m, d)
+        mujoco.mj_forward(m, d)
+        flags = np.asarray(touches(mjx.put_data(m, d)))
+        got.append(flags)
+        want.append([_arm_touches(env, d, 0), _arm_touches(env, d, 1)])
+    got, want = np.array(got), np.array(want)
+    # Each box is touched for part of the way only, and never both at once.
+    assert 5 <= want[:, 0].sum() <= 35 and 1 <= want[:, 1].sum() <= 35
+    assert not (want[:, 0] & want[:, 1]).any()
+    np.testing.assert_array_equal(got, want)
 
 
 def _eq_5_4(distance, e_in, e_out, energy, depleted, depleted_before, success):
