@@ -54,6 +54,7 @@ is gone.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import os
 import shutil
@@ -94,13 +95,17 @@ def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str
     return ["train", *study_flags(), "--out", run_dir, "--overwrite", *extra]
 
 
-def episode_trace(trainer, actor, sweep, box_mass, key, noise: float, tank_fields=()) -> dict:
+def episode_trace(
+    trainer, actor, sweep, box_mass, key, noise: float, tank_fields=(), extra=None
+) -> dict:
     """The per-step trace of one run's inference episodes on given masses.
 
     ``box_mass``: ``(episodes, 2)`` kg (the ``+pi/4`` box, then the ``-pi/4`` one); ``key``
     one PRNG key (episode starts and action noise). Returns ``(steps, episodes)`` arrays: the
     success rule's metrics, ``tank/depleted``, and the :class:`nebjax.tank.TankState` fields
-    named in ``tank_fields`` (``tank/<field>``). The study's own episodes are these.
+    named in ``tank_fields`` (``tank/<field>``), and what ``extra(env, state, action,
+    next_state)`` returns for one env's step (a dict of arrays; vmapped over the episodes).
+    The study's own episodes are these.
     """
     import jax
     import jax.numpy as jnp
@@ -121,6 +126,8 @@ def episode_trace(trainer, actor, sweep, box_mass, key, noise: float, tank_field
         rec = {m: nstate.metrics[m] for m in rule.metrics}
         rec["tank/depleted"] = tank.depleted
         rec.update({f"tank/{name}": getattr(tank, name) for name in tank_fields})
+        if extra is not None:
+            rec.update(jax.vmap(functools.partial(extra, env))(state, action, nstate))
         return nstate, rec
 
     keys = jax.random.split(k_noise, trainer.episode_length)

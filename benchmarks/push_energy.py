@@ -15,7 +15,11 @@ gives, per run and mass, the means over episodes of:
 - ``depleted``: share of episodes whose tank empties before their end;
 - ``lowest_level``: the tank's lowest level ``E_t`` up to the end (J);
 - ``energy_out``, ``energy_in``: the tank's totals ``sum E_out`` (the drain, Eq. 3.3-3.6)
-  and ``sum E_in`` (the potential's feeding, Eq. 3.7-3.9) up to the end (J).
+  and ``sum E_in`` (the potential's feeding, Eq. 3.7-3.9) up to the end (J);
+- ``contact_steps``: steps up to the end after which the arm touches a box
+  (:meth:`envs.arm1d.Arm1D.arm_touches`, the contacts of the step's last substep), and
+  ``braking_contact_steps``, ``braking_contact_j``: those of them charged in the braking
+  branch (``tau dq <= 0``, Eq. 3.4: ``m tau^2``), and what they were charged (J).
 
 So it says whether the runs that push a heavy box do so with energy to spare (the tank does
 not bind, and the limit is the motor's) or end with an empty tank.
@@ -44,7 +48,7 @@ def budget(trainer, actor, sweep, box_mass, key, noise: float) -> dict:
     import jax.numpy as jnp
 
     fields = ("energy", "total_energy_out", "total_energy_in")
-    trace = episode_trace(trainer, actor, sweep, box_mass, key, noise, fields)
+    trace = episode_trace(trainer, actor, sweep, box_mass, key, noise, fields, extra=_charge)
     r = trainer.success_rule(trace)
     steps = trace["tank/energy"].shape[0]
     end = r["steps_to_target"] - 1  # the successful step, or the last one
@@ -57,6 +61,27 @@ def budget(trainer, actor, sweep, box_mass, key, noise: float) -> dict:
         "lowest_level": jnp.min(jnp.where(upto, trace["tank/energy"], jnp.inf), axis=0),
         "energy_out": at_end(trace["tank/total_energy_out"]),
         "energy_in": at_end(trace["tank/total_energy_in"]),
+        "contact_steps": jnp.sum(trace["contact"] & upto, axis=0),
+        "braking_contact_steps": jnp.sum(trace["braking"] & trace["contact"] & upto, axis=0),
+        "braking_contact_j": jnp.sum(
+            jnp.where(trace["braking"] & trace["contact"] & upto, trace["charged"], 0.0), axis=0
+        ),
+    }
+
+
+def _charge(env, state, action, nstate) -> dict:
+    """One env's step: whether the arm touches a box after it, what the tank charged for it,
+    and whether in the braking branch (the executed torque, zero while decoupled, times the
+    joint's motion not positive, and something charged)."""
+    import jax.numpy as jnp
+
+    q0, q1 = state.pipeline_state.qpos[0], nstate.pipeline_state.qpos[0]
+    executed = jnp.where(state.info["tank"].depleted, 0.0, jnp.clip(action[0], -1.0, 1.0))
+    charged = jnp.sum(nstate.info["tank"].energy_out)
+    return {
+        "contact": jnp.any(env.unwrapped.arm_touches(nstate.pipeline_state)),
+        "charged": charged,
+        "braking": (executed * (q1 - q0) <= 0) & (charged > 0),
     }
 
 
@@ -88,6 +113,7 @@ def measure(trainer, actors, sweep, sides, masses, episodes: int, noise: float, 
         "push": on_side,
         "round": out["success"] & ~on_side,
         **{k: out[k] for k in ("depleted", "lowest_level", "energy_out", "energy_in")},
+        **{k: out[k] for k in ("contact_steps", "braking_contact_steps", "braking_contact_j")},
     }
     return {k: v.astype(np.float64).mean(2).T for k, v in means.items()}  # (runs, masses)
 

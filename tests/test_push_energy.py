@@ -86,4 +86,12 @@ def test_a_steady_push_moves_a_light_box_and_not_one_past_the_motors_limit(tmp_p
         if run["depleted"][j] == 0.0:  # never emptied: the level stayed above 0
             assert run["lowest_level"][j] > 0.0
         assert run["energy_out"][j] >= 0.0 and run["energy_in"][j] >= 0.0
+        assert run["contact_steps"][j] >= run["braking_contact_steps"][j] >= 0.0
+        assert 0.0 <= run["braking_contact_j"][j] <= run["energy_out"][j] + 1e-4
+    print({k: run[k] for k in ("contact_steps", "braking_contact_steps", "braking_contact_j")})
+    # Both boxes are reached; the light one is pushed through without a braking charge, the
+    # heavy one stalls the arm, and the stalled steps are charged m tau^2 = 1.44 J each.
+    assert run["contact_steps"][0] >= 1 and run["braking_contact_j"][0] < 0.1
+    assert run["braking_contact_steps"][1] >= 1
+    assert run["braking_contact_j"][1] >= 1.3 * run["braking_contact_steps"][1]
     assert doc["device"]["platform"] == "cpu"
