@@ -22,7 +22,8 @@ Everything here is MuJoCo C (float64) on the task's own model (``envs/assets/arm
 - per K, the feeding over the arm's whole travel to the target, ``K (D(0) - D(q_target))``
   (at most ``Emax`` can be held at once).
 - with ``--push_energy`` (a :mod:`benchmarks.push_energy` file of the trained actors), the
-  measured pushes' energy and lowest level per K and mass.
+  measured pushes' energy and lowest level per K and mass, and the share of their charge
+  that braking-branch steps touching the box took (``braking_contact_share``).
 
 So the file says where the limit comes from: the motor (an efficient push of a box the motor
 can move costs less than the tank holds) or the tank (the push costs more than ``E0`` plus
@@ -139,21 +140,34 @@ def measured(push_energy_file: str) -> dict:
             if run["push"][i] <= 0:
                 continue
             cell = out.setdefault(str(run["k"]), {}).setdefault(str(mass), [])
-            cell.append([run["energy_out"][i], run["energy_in"][i], run["lowest_level"][i]])
-    return {
-        k: {
-            m: dict(
-                zip(
-                    ("energy_out_j", "energy_in_j", "lowest_level_j"),
-                    np.mean(v, 0).round(3).tolist(),
-                    strict=True,
-                ),
-                runs=len(v),
+            # Files written before push_energy counted contacts have no braking figures.
+            braking = [run.get(f, [np.nan] * (i + 1))[i] for f in MEASURED_BRAKING]
+            cell.append(
+                [run["energy_out"][i], run["energy_in"][i], run["lowest_level"][i], *braking]
             )
+    names = ("energy_out_j", "energy_in_j", "lowest_level_j", *MEASURED_BRAKING)
+    rec = {
+        k: {
+            m: dict(zip(names, np.mean(v, 0).round(3).tolist(), strict=True), runs=len(v))
             for m, v in masses.items()
         }
         for k, masses in out.items()
     }
+    for masses in rec.values():
+        for c in masses.values():
+            if not all(np.isfinite(c[f]) for f in MEASURED_BRAKING):
+                for f in MEASURED_BRAKING:
+                    del c[f]
+            else:  # the share of the push's charge that braking steps at contact took
+                c["braking_contact_share"] = round(
+                    c["braking_contact_j"] / c["energy_out_j"] if c["energy_out_j"] > 0 else 0.0,
+                    3,
+                )
+    return rec
+
+
+# benchmarks.push_energy's counts of the steps touching a box (means over episodes).
+MEASURED_BRAKING = ("contact_steps", "braking_contact_steps", "braking_contact_j")
 
 
 def budget(masses, ks, push_energy_file: str = "") -> dict:
@@ -258,6 +272,17 @@ def _measured_lines(rec: dict) -> list[str]:
             )
             + "."
         )
+        if all("braking_contact_share" in c for c in cells.values()):
+            lines.append(
+                f"Of those pushes' charge at K = {k}, the braking-branch steps touching the box "
+                "took "
+                + ", ".join(
+                    f"{c['braking_contact_share']:.0%} ({c['braking_contact_steps']:.1f} of "
+                    f"{c['contact_steps']:.1f} steps in contact) at {m} kg"
+                    for m, c in cells.items()
+                )
+                + "."
+            )
     heavy = {
         k: min(c["lowest_level_j"] for m, c in cells.items() if float(m) >= 2.0)
         for k, cells in rec.get("measured", {}).items()

@@ -85,6 +85,7 @@ BUDGETS = {
         "video": (480, 360),
         "table5.2": [],
         "table5.2_measure": [],
+        "table5.2_push_energy": ["--episodes", "16"],
         "fig6.2": [],
     },
     "smoke": {
@@ -98,6 +99,7 @@ BUDGETS = {
         "table5.2": ["--seeds", "1", "--num_envs", "8", "--total_steps", "64", "--log_every"]
         + ["32", "--eval_every", "64", "--eval_envs", "4", *_TINY],  # the best actor's eval
         "table5.2_measure": ["--episodes", "2", "--grid_step", "1.9"],
+        "table5.2_push_energy": ["--episodes", "2", "--masses", "0.2,3.5"],
         "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "40", "--buffer"]
         + ["40", "--seeds", "2", "--episode_length", "10", "--eval_episodes", "1", "--tiny"]
         + ["--only", "tank"],
@@ -528,7 +530,26 @@ def item_table52(
         raise Unfinished(_progress(run_dir))
     s = json.load(open(stale))
     train_seconds = _add_train_seconds(out, s["train_seconds"] or 0.0)
+    push_energy_of(out, s, budget["table5.2_push_energy"])
     return _table52_summary(s, train_seconds, out)
+
+
+def push_energy_of(out: str, s: dict, flags: list[str]) -> None:
+    """:mod:`benchmarks.push_energy` on the study's actors in ``out`` (the ones ``s``, its
+    ``soft_limit.json``, measured), written to ``out/push_energy.json``: the trained pushes'
+    energy and braking charges that :func:`table52_explanation` states. Skipped, with a
+    line saying so, where no run has a preferred side."""
+    from benchmarks import push_energy
+
+    path = os.path.join(out, "push_energy.json")
+    if os.path.exists(path):
+        os.remove(path)  # of an earlier measurement
+    if not any(r["preferred_side"] for r in s["runs"]):
+        print("  push energy: no run prefers a side, so there is no push to measure")
+        return
+    argv = ["--run", out, "--out", path, "--actor", s["actor"], *flags]
+    if push_energy.main(argv):
+        raise RuntimeError("the push-energy measurement failed")
 
 
 def _table52_summary(s: dict, train_seconds: float | None, out: str) -> dict:

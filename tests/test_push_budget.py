@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from benchmarks.push_budget import budget, main, measured, summary_lines
+from benchmarks.push_budget import _measured_lines, budget, main, measured, summary_lines
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +61,16 @@ def test_measured_pushes_are_averaged_per_k_and_mass_over_the_runs_that_pushed(t
         "runs": 2,
     }
     assert out["1.5"]["3.5"]["runs"] == 1 and out["1.5"]["3.5"]["energy_out_j"] == 6.0
+    # A file with push_energy's contact counts: their means, and the braking share of the
+    # charge as a ratio of the means.
+    runs[0].update(contact_steps=[4, 0], braking_contact_steps=[1, 0], braking_contact_j=[1.0, 0])
+    runs[1].update(contact_steps=[6, 8], braking_contact_steps=[2, 4], braking_contact_j=[2.0, 3])
+    path.write_text(json.dumps({"masses_kg": [2.0, 3.5], "runs": runs}))
+    cell = measured(str(path))["1.5"]["2.0"]
+    assert cell["contact_steps"] == 5.0 and cell["braking_contact_steps"] == 1.5
+    assert cell["braking_contact_j"] == 1.5 and cell["braking_contact_share"] == 0.25
+    lines = _measured_lines({"measured": measured(str(path))})
+    assert any("25% (1.5 of 5.0 steps in contact) at 2.0 kg" in x for x in lines)
 
 
 def test_bad_flags_are_named(tmp_path, capsys):

@@ -95,3 +95,22 @@ def test_a_steady_push_moves_a_light_box_and_not_one_past_the_motors_limit(tmp_p
     assert run["braking_contact_steps"][1] >= 1
     assert run["braking_contact_j"][1] >= 1.3 * run["braking_contact_steps"][1]
     assert doc["device"]["platform"] == "cpu"
+
+
+@pytest.mark.integration
+def test_reproduce_measures_the_studys_pushes_and_states_their_braking_share(tmp_path):
+    """The Table 5.2 item's measurement of its own actors (``push_energy_of``): the file its
+    explanation reads, and the explanation's lines on the measured pushes."""
+    from benchmarks.reproduce import push_energy_of, table52_explanation
+
+    study = _study(tmp_path)
+    soft_limit = {"actor": "best", "runs": [{"preferred_side": 1}, {"preferred_side": -1}]}
+    push_energy_of(study, soft_limit, ["--episodes", "1", "--masses", "0.2"])
+    doc = json.loads((tmp_path / "push_energy.json").read_text())
+    assert [r["k"] for r in doc["runs"]] == [1.5, 2.5] and doc["masses_kg"] == [0.2]
+    lines = table52_explanation(("1.5", "2.5"), study)
+    assert any(x.startswith("The trained actors' pushes at K = 1.5") for x in lines)
+    assert any("braking-branch steps touching the box took" in x for x in lines)
+    # The K = 2.5 run's actor drives the other way from its side: no push of it to average.
+    measured = json.loads((tmp_path / "push_budget.json").read_text())["measured"]
+    assert list(measured) == ["1.5"] and measured["1.5"]["0.2"]["contact_steps"] >= 1
