@@ -119,6 +119,18 @@ def _train_seconds(run_dir: str) -> float:
     return json.load(open(path))["seconds"] if os.path.exists(path) else 0.0
 
 
+# In an item's report folder: the item's seconds over the sittings that ran it so far.
+_ITEM_SECONDS = "item_seconds.json"
+
+
+def _add_item_seconds(item_dir: str, seconds: float) -> float:
+    """Adds one sitting's seconds to the item's total in ``item_dir``; returns the total."""
+    path = os.path.join(item_dir, _ITEM_SECONDS)
+    total = (json.load(open(path))["seconds"] if os.path.exists(path) else 0.0) + seconds
+    write_json(path, {"seconds": total})
+    return total
+
+
 def _reset_train_seconds(run_dir: str) -> None:
     if os.path.exists(os.path.join(run_dir, _SECONDS)):
         os.remove(os.path.join(run_dir, _SECONDS))
@@ -823,26 +835,37 @@ def report(
     """``out/report.md``: every item's row, with the device that produced it (items done by
     earlier commands may come from other devices)."""
     unfinished = unfinished or {}
+    seeds = sorted({r.get("seed", 0) for r in results.values()})
     lines = [
         "# nebjax reproduce",
         "",
         f"This page last written on {device['device']}, "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; budget `{budget}`. "
-        "Each item's device is in its row.",
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; budget `{budget}`"
+        + (f"; runs seeded from `--seed {', '.join(map(str, seeds))}`" if seeds else "")
+        + ". Each item's device and seconds (the command's, in the sittings that ran it) are "
+        "in its row.",
         "Values: mean with a 95% Student-t interval over seeds in brackets.",
         "",
-        "| item | thesis | nebjax | verdict | device |",
-        "|---|---|---|---|---|",
+        "| item | thesis | nebjax | verdict | device | s |",
+        "|---|---|---|---|---|---:|",
     ]
+    total = 0.0
     for item in ITEMS:
         r = results.get(item)
         if r:
             where = r.get("device", {}).get("device", "")
-            lines.append(f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} | {where} |")
+            sec = r.get("seconds")
+            total += sec or 0.0
+            lines.append(
+                f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} | {where} | "
+                f"{'' if sec is None else f'{sec:.0f}'} |"
+            )
         elif item in unfinished:
-            lines.append(f"| {item} | | unfinished: {unfinished[item]} | | |")
+            lines.append(f"| {item} | | unfinished: {unfinished[item]} | | | |")
         else:
-            lines.append(f"| {item} | | not run | | |")
+            lines.append(f"| {item} | | not run | | | |")
+    if results:
+        lines += ["", f"Total of the items' seconds: {total:.0f} s."]
     for item in ITEMS:
         r = results.get(item)
         if not r:
@@ -872,6 +895,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--only", default="", help=f"comma-separated items of {list(ITEMS)}")
     p.add_argument("--budget", default="full", choices=list(BUDGETS))
     p.add_argument("--force", action="store_true", help="rerun items that have a result")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="the first seed of every item's runs (seeds SEED, SEED+1, ...): another set of "
+        "seeds goes into another --out and --work",
+    )
     p.add_argument(
         "--max_seconds",
         type=float,
@@ -906,8 +936,18 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list, 
     items = parse_only(p, args.only, ITEMS, "items")
     if not args.max_seconds >= 0:
         p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
+    if args.seed < 0:
+        p.error(f"--seed must be >= 0, got {args.seed}")
     reuse = _parse_reuse(p, args.reuse)
-    budget = BUDGETS[args.budget]
+    if reuse and args.seed:
+        p.error("--reuse builds items from studies run before with their own seeds; drop --seed")
+    if args.seed and "table5.2" in items:
+        p.error(
+            "--seed: table5.2's study seeds its runs itself (benchmarks.affordance); leave it "
+            "out of --only for another seed set"
+        )
+    _check_seed(p, args)
+    budget = with_seed(BUDGETS[args.budget], args.seed)
     if "table5.2" in reuse:
         problem = check_table52_reuse(reuse["table5.2"], budget)
         if problem:
@@ -924,6 +964,42 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list, 
                 "run (or finish) that first"
             )
     return items, reuse, budget
+
+
+def with_seed(budget: dict, seed: int) -> dict:
+    """``budget`` with the runs of the reacher items and Fig. 6.2 starting from ``seed`` (the
+    trainings' ``--seed``, Fig. 6.2's study's ``--seed``); unchanged for seed 0, every
+    command's default. Table 5.2's study keeps its own seeds."""
+    if not seed:
+        return budget
+    flag = ["--seed", str(seed)]
+    out = dict(budget)
+    for key in ("reacher", "power", "fig6.2"):
+        out[key] = [*budget[key], *flag]
+    return out
+
+
+def _check_seed(p: argparse.ArgumentParser, args) -> None:
+    """An ``--out`` or ``--work`` that holds another seed set's results or trainings is named
+    before anything runs (their items would mix two sets)."""
+    for item in ITEMS:
+        path = os.path.join(args.out, item, "result.json")
+        if os.path.exists(path):
+            seed = json.load(open(path)).get("seed", 0)
+            if seed != args.seed:
+                p.error(
+                    f"--out {args.out} holds {item} from --seed {seed}, not {args.seed}: give "
+                    "another --out (and --work) for another seed set"
+                )
+    for item in ("fig4.6-4.7", "fig4.10"):
+        run_dir = os.path.join(args.work, item)
+        if has_checkpoint(run_dir):
+            seed = read_config(run_dir)["train"].get("seed", 0)
+            if seed != args.seed:
+                p.error(
+                    f"--work {args.work} holds {item}'s training from --seed {seed}, not "
+                    f"{args.seed}: give another --work for another seed set"
+                )
 
 
 def _run_item(item: str, args, budget: dict, reuse: dict, training: str, fresh: bool) -> dict:
@@ -972,16 +1048,22 @@ def main(argv=None) -> int:
         print(f"== {item}", flush=True)
         t0 = time.time()
         fresh = os.path.exists(path)  # --force: its training starts again too
+        item_dir = os.path.join(args.out, item)
+        if fresh and os.path.exists(os.path.join(item_dir, _ITEM_SECONDS)):
+            os.remove(os.path.join(item_dir, _ITEM_SECONDS))
         try:
             r = _run_item(item, args, budget, reuse, training, fresh)
         except Unfinished as e:  # its training, stopped at --max_seconds
+            _add_item_seconds(item_dir, time.time() - t0)
             unfinished[item] = str(e)
             report(args.out, results, device, args.budget, unfinished)
             print(f"  {item}: unfinished, {e}; the same command continues it", flush=True)
             continue
-        r["seconds"] = time.time() - t0
+        r["last_sitting_seconds"] = time.time() - t0
+        r["seconds"] = _add_item_seconds(item_dir, r["last_sitting_seconds"])
         r["device"] = r["reused"]["device"] if "reused" in r else device
         r["budget"] = args.budget
+        r["seed"] = args.seed
         write_json(path, r)
         results[item] = r
         report(args.out, results, device, args.budget, unfinished)

@@ -274,3 +274,30 @@ def test_reuse_refuses_a_table52_study_unlike_the_item(tmp_path, capsys, table52
         main([*argv, "--reuse", f"table5.2={study}"])
     assert named in capsys.readouterr().err
     assert not (tmp_path / "out" / "table5.2").exists()
+
+
+def test_seed_starts_the_reacher_items_and_fig62_elsewhere_and_keeps_sets_apart(tmp_path, study):
+    budget = reproduce.BUDGETS["smoke"]
+    assert reproduce.with_seed(budget, 0) is budget
+    other = reproduce.with_seed(budget, 7)
+    for key in ("reacher", "power", "fig6.2"):
+        assert other[key] == [*budget[key], "--seed", "7"]
+    assert other["table5.2"] == budget["table5.2"]
+    out = tmp_path / "out"
+    refused = [
+        ["--seed", "-1"],
+        ["--seed", "7", "--reuse", f"fig6.2={study}"],
+        ["--seed", "7", "--only", "table5.2"],
+    ]
+    for flags in refused:
+        with pytest.raises(SystemExit):
+            main(["reproduce", "--out", str(out), *flags])
+    assert not out.exists()
+    # A report folder holding seed 0's item refuses another set's run, before it starts.
+    assert (
+        main(["reproduce", "--out", str(out), "--only", "fig6.2", "--reuse", f"fig6.2={study}"])
+        == 0
+    )
+    assert json.loads((out / "fig6.2" / "result.json").read_text())["seed"] == 0
+    with pytest.raises(SystemExit, match="2"):
+        main(["reproduce", "--out", str(out), "--only", "fig6.2", "--seed", "7"])
