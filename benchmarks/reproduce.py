@@ -1,6 +1,6 @@
 """``nebjax reproduce``: the thesis's results regenerated and set beside the thesis's values.
 
-    nebjax reproduce --out DIR [--only ITEM,...] [--budget full|smoke] [--force]
+    nebjax reproduce --out DIR [--only ITEM,...] [--budget full|seeds3|smoke] [--force]
                      [--max_seconds S]
 
 Items (each several seeds in one vmapped program; each writes ``DIR/ITEM/result.json`` and
@@ -77,7 +77,21 @@ _TINY = [
     "--learner.updates_per_step", "1", "--learner.buffer_capacity", "64", "--checkpoint_every", "0",
 ]  # fmt: skip
 BUDGETS = {
+    # Eight seeds per item (eight per K for Table 5.2), sixteen per setting for Fig. 6.2.
     "full": {
+        "reacher": ["--seeds", "8"],
+        "power": ["--seeds", "8", "--total_steps", "4096000"],
+        "eval_episodes": 1000,
+        "power_episodes": 256,
+        "video": (480, 360),
+        "table5.2": ["--seeds", "8"],
+        "table5.2_measure": [],
+        "table5.2_push_energy": ["--episodes", "16"],
+        "fig6.2": ["--seeds", "16"],
+    },
+    # The seed counts the committed reports and studies ran with (3 reacher seeds, 4 for
+    # Fig. 4.10, 4 per K, 8 per Fig. 6.2 setting): ``--reuse`` of those studies needs it.
+    "seeds3": {
         "reacher": ["--seeds", "3"],
         "power": ["--seeds", "4", "--total_steps", "4096000"],
         "eval_episodes": 1000,

@@ -75,14 +75,15 @@ def test_max_seconds_must_not_be_negative(tmp_path):
 
 def _fig62_study(folder) -> str:
     """A Fig. 6.2 study folder as ``benchmarks.early_stopping`` writes it with the full
-    budget's flags: the tank and no-tank settings, 8 seeds, three snapshots of made-up
+    budget's flags: the tank and no-tank settings, 16 seeds, three snapshots of made-up
     forward distances (the tank 2 m ahead at the end)."""
     import numpy as np
 
     from benchmarks import early_stopping
     from benchmarks.common import mean_interval, write_json
 
-    args = early_stopping._parser().parse_args(["--out", str(folder)])
+    flags = reproduce.BUDGETS["full"]["fig6.2"]
+    args = early_stopping._parser().parse_args(["--out", str(folder), *flags])
     config = {k: v for k, v in vars(args).items() if k not in early_stopping._NOT_CONFIG}
     device = {"device": "NVIDIA H200", "slug": "h200", "platform": "gpu", "device_count": 1}
     steps = [0, args.total_steps // 2, args.total_steps]
@@ -132,7 +133,7 @@ def test_reuse_builds_fig62_from_a_study_run_before_and_names_it(tmp_path, study
     assert result["device"] == doc["device"]  # the study's device, not this machine's
     d = doc["final_difference_tank_minus_no_tank"]["forward_distance"]
     assert d["difference"] > 1.0 and f"{d['difference']:.2f} m" in result["value"]
-    assert result["verdict"] == "reproduced"  # the tank's made-up 2 m lead, 8 seeds
+    assert result["verdict"] == "reproduced"  # the tank's made-up 2 m lead, 16 seeds
     assert (out / "fig6.2" / "fig6.2.png").exists()
     assert f"| {doc['device']['device']} |" in (out / "report.md").read_text()
 
@@ -179,11 +180,11 @@ def _table52_study(folder) -> str:
             f.write(json.dumps({"step": step, "wall_time": step / total * 400.0}) + "\n")
     grid = affordance.GRID
     ks = list(affordance.THESIS_LIMITS)
-    runs = len(ks) * 4
-    sweep = np.repeat(ks, 4)
-    # each K's four runs spread about the thesis's limit
+    runs = len(ks) * tc.seeds
+    sweep = np.repeat(ks, tc.seeds)
+    # each K's runs spread about the thesis's limit
     limits = np.asarray([affordance.THESIS_LIMITS[k] for k in sweep]) + np.tile(
-        [-0.13, -0.04, 0.05, 0.16], len(ks)
+        np.linspace(-0.13, 0.16, tc.seeds), len(ks)
     )
     push = np.clip(0.5 + (limits[:, None] - np.asarray(grid)[None]) / 2, 0.0, 1.0)
     result = {
