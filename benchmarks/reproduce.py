@@ -844,10 +844,16 @@ def _ci(s: dict, pct: bool = False) -> str:
 
 
 def report(
-    out: str, results: dict, device: dict, budget: str, unfinished: dict | None = None
+    out: str,
+    results: dict,
+    device: dict,
+    budget: str,
+    unfinished: dict | None = None,
+    compare: dict | None = None,
 ) -> str:
     """``out/report.md``: every item's row, with the device that produced it (items done by
-    earlier commands may come from other devices)."""
+    earlier commands may come from other devices). ``compare``: another report folder's
+    results (``--compare``), set beside these item by item (:func:`seed_sets`)."""
     unfinished = unfinished or {}
     seeds = sorted({r.get("seed", 0) for r in results.values()})
     lines = [
@@ -880,6 +886,8 @@ def report(
             lines.append(f"| {item} | | not run | | | |")
     if results:
         lines += ["", f"Total of the items' seconds: {total:.0f} s."]
+    if compare:
+        lines += ["", *seed_sets(results, compare)]
     for item in ITEMS:
         r = results.get(item)
         if not r:
@@ -903,6 +911,38 @@ def report(
     return text
 
 
+def verdict_kind(verdict: str) -> str:
+    """A verdict without its reasons: ``reproduced``, ``differs`` or ``inconclusive``."""
+    for kind in ("reproduced", "inconclusive", "differs"):
+        if verdict.startswith(kind):
+            return kind
+    return verdict
+
+
+def seed_sets(results: dict, other: dict) -> list[str]:
+    """The report's lines setting these results beside another seed set's (``--compare``),
+    for the items both have: each set's seeds, value and verdict, and whether the verdicts
+    agree (their kind: reproduced, differs or inconclusive)."""
+    both = [i for i in ITEMS if i in results and i in other]
+    lines = [
+        "## Against another seed set",
+        "",
+        "| item | seeds from | nebjax | verdict | other set's seeds from | nebjax | verdict "
+        "| same |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for item in both:
+        a, b = results[item], other[item]
+        same = verdict_kind(a["verdict"]) == verdict_kind(b["verdict"])
+        lines.append(
+            f"| {item} | {a.get('seed', 0)} | {a['value']} | {a['verdict']} | "
+            f"{b.get('seed', 0)} | {b['value']} | {b['verdict']} | {'yes' if same else 'no'} |"
+        )
+    if not both:
+        lines.append("| (no item in both) | | | | | | | |")
+    return lines
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nebjax reproduce", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True)
@@ -915,6 +955,12 @@ def _parser() -> argparse.ArgumentParser:
         default=0,
         help="the first seed of every item's runs (seeds SEED, SEED+1, ...): another set of "
         "seeds goes into another --out and --work",
+    )
+    p.add_argument(
+        "--compare",
+        default="",
+        help="another report folder (another --seed's): the report sets its items' verdicts "
+        "beside these",
     )
     p.add_argument(
         "--max_seconds",
@@ -961,6 +1007,11 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list, 
             "out of --only for another seed set"
         )
     _check_seed(p, args)
+    if args.compare:
+        if os.path.abspath(args.compare) == os.path.abspath(args.out):
+            p.error("--compare names --out itself: give another seed set's report folder")
+        if not any(os.path.exists(os.path.join(args.compare, i, "result.json")) for i in ITEMS):
+            p.error(f"--compare {args.compare}: no item's result.json there (not a report folder)")
     budget = with_seed(BUDGETS[args.budget], args.seed)
     if "table5.2" in reuse:
         problem = check_table52_reuse(reuse["table5.2"], budget)
@@ -1042,6 +1093,7 @@ def main(argv=None) -> int:
     items, reuse, budget = _check(p, args)
     os.makedirs(args.out, exist_ok=True)
     results, unfinished = _earlier(args.out, args.work)
+    compare = _earlier(args.compare, args.work)[0] if args.compare else None
     training = os.path.join(args.work, "fig4.6-4.7")
     # Device memory grows on demand, in this process (trainings, evaluations) and in the
     # study processes it starts, which need their share of the device beside it.
@@ -1070,7 +1122,7 @@ def main(argv=None) -> int:
         except Unfinished as e:  # its training, stopped at --max_seconds
             _add_item_seconds(item_dir, time.time() - t0)
             unfinished[item] = str(e)
-            report(args.out, results, device, args.budget, unfinished)
+            report(args.out, results, device, args.budget, unfinished, compare)
             print(f"  {item}: unfinished, {e}; the same command continues it", flush=True)
             continue
         r["last_sitting_seconds"] = time.time() - t0
@@ -1080,9 +1132,9 @@ def main(argv=None) -> int:
         r["seed"] = args.seed
         write_json(path, r)
         results[item] = r
-        report(args.out, results, device, args.budget, unfinished)
+        report(args.out, results, device, args.budget, unfinished, compare)
         print(f"  {item}: {r['value']} -> {r['verdict']} ({r['seconds']:.0f} s)", flush=True)
-    print(report(args.out, results, device, args.budget, unfinished))
+    print(report(args.out, results, device, args.budget, unfinished, compare))
     return 0
 
 

@@ -302,3 +302,28 @@ def test_seed_starts_the_reacher_items_and_fig62_elsewhere_and_keeps_sets_apart(
     assert json.loads((out / "fig6.2" / "result.json").read_text())["seed"] == 0
     with pytest.raises(SystemExit, match="2"):
         main(["reproduce", "--out", str(out), "--only", "fig6.2", "--seed", "7"])
+
+
+def test_compare_sets_another_seed_sets_verdicts_beside_these(tmp_path, study):
+    first, second = tmp_path / "seed0", tmp_path / "seed7"
+    with pytest.raises(SystemExit):  # not a report folder
+        main(["reproduce", "--out", str(second), "--compare", str(tmp_path)])
+    flags = ["--only", "fig6.2", "--reuse", f"fig6.2={study}"]
+    assert main(["reproduce", "--out", str(first), *flags]) == 0
+    with pytest.raises(SystemExit):  # itself
+        main(["reproduce", "--out", str(first), "--compare", str(first)])
+    assert main(["reproduce", "--out", str(second), *flags, "--compare", str(first)]) == 0
+    text = (second / "report.md").read_text()
+    assert "## Against another seed set" in text
+    (row,) = [x for x in text.splitlines() if x.startswith("| fig6.2 | 0 |")]
+    assert row.endswith("| yes |") and row.count("reproduced") == 2
+    # Verdicts agree by kind, whatever their reasons and numbers.
+    assert reproduce.verdict_kind("inconclusive at 8 seeds") == "inconclusive"
+    assert reproduce.verdict_kind("differs: the mean limit does not rise") == "differs"
+    lines = reproduce.seed_sets(
+        {"fig4.8": {"value": "a", "verdict": "reproduced", "seed": 0}},
+        {"fig4.8": {"value": "b", "verdict": "inconclusive at 8 seeds", "seed": 100}},
+    )
+    assert lines[-1].startswith("| fig4.8 | 0 | a | reproduced | 100 |") and lines[-1].endswith(
+        "| no |"
+    )
