@@ -613,7 +613,8 @@ def _table52_summary(s: dict, train_seconds: float | None, out: str) -> dict:
         "actor_steps": s["actor_steps"],
         "train_seconds": train_seconds,
         "measure_seconds": s["measure_seconds"],
-        "files": ["soft_limit.json", "push_share.png", affordance.POLICIES, "push_budget.json"],
+        "files": ["soft_limit.json", "push_share.png", affordance.POLICIES, "push_budget.json"]
+        + (["push_energy.json"] if os.path.exists(os.path.join(out, "push_energy.json")) else []),
         "explanation": table52_explanation(tuple(s["per_k"]), out),
     }
 
@@ -646,7 +647,10 @@ def _table52_result(out: str, reuse: str) -> dict:
     measurement, plot and actors copied into ``out``."""
     from benchmarks import affordance
 
-    for name in ("soft_limit.json", "push_share.png", affordance.POLICIES, "config.json"):
+    # The study's push_energy.json, where it has one, is what the explanation's measured
+    # pushes come from (its actors are not always there to measure again).
+    names = ("soft_limit.json", "push_share.png", affordance.POLICIES, "config.json")
+    for name in (*names, "push_energy.json"):
         if os.path.exists(os.path.join(reuse, name)):
             shutil.copy(os.path.join(reuse, name), os.path.join(out, name))
     s = json.load(open(os.path.join(out, "soft_limit.json")))

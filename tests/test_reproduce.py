@@ -209,6 +209,13 @@ def _table52_study(folder) -> str:
             **affordance.summarize(result, sweep, grid),
         },
     )
+    # benchmarks.push_energy's file as the committed study has it (no contact counts yet).
+    pushes = [
+        {"k": float(k), "push": [1.0, 1.0], "energy_out": [5.0, 6.0], "energy_in": [2.0, 2.0]}
+        | {"lowest_level": [2.0, 1.5]}
+        for k in ks
+    ]
+    write_json(str(folder / "push_energy.json"), {"masses_kg": [2.0, 3.5], "runs": pushes})
     return str(folder)
 
 
@@ -236,6 +243,9 @@ def test_reuse_builds_table52_from_a_study_with_the_recipes_training(tmp_path, t
     report = (out / "report.md").read_text().split("## table5.2", 1)[1]
     assert f"at most {budget['motor_limit_kg']:.2f} kg out of its way" in report
     assert "braking-branch step at full torque is charged 9 J" in report
+    # The study's measured pushes come with it into the explanation.
+    assert "push_energy.json" in result["files"]
+    assert "The trained actors' pushes at K = 1.5: 5.0 J out, lowest level 2.0 J" in report
 
 
 def _edit_json(path, edit):
