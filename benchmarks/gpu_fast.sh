@@ -8,16 +8,14 @@
 # compile (XLA's phase timers for the chunk's compile, then compile settings), passes
 # (XLA's per-pass times for each program), flags (the default command, short, per XLA_FLAGS),
 # seeds8 (the default command with --seeds 8, cold), warm (its first row cold, then warm),
-# putmodel (mjx.put_model's cost, benchmarks/put_model.py). A JAX_DEFAULT_MATMUL_PRECISION
-# (BF16_BF16_F32: bfloat16 dots on a GPU; "bfloat16" only means DEFAULT, TF32 there)
-# set for the script (the learner's dots: the physics keeps float32) is named in the flags
-# that target and seeds8 record; SEEDS8_NAME names seeds8's summary.
+# putmodel (mjx.put_model's cost, benchmarks/put_model.py). SEEDS8_FLAGS adds flags to
+# seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
+# its summary.
 set -uo pipefail
 out=${1:?OUT folder}; shift
 parts=${*:-physics xla startup tasks}
 mkdir -p "$out"
 py=${PYTHON:-python3}
-prec=${JAX_DEFAULT_MATMUL_PRECISION:+JAX_DEFAULT_MATMUL_PRECISION=$JAX_DEFAULT_MATMUL_PRECISION }
 fast="iterations=4,ls_iterations=8 iterations=2,ls_iterations=4 iterations=1,ls_iterations=4"
 for part in $parts; do
   case $part in
@@ -149,17 +147,17 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
         cp "$run/startup.json" "/tmp/$name-runs/target-seed$seed-startup.json"
         # One file for every seed so far (a device call returns only a few files).
         $py -m benchmarks.target_summary "/tmp/$name-runs" --out "$out/$name.json" \
-          --flags "$prec${TARGET_FLAGS:-}" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" > /dev/null
+          --flags "${TARGET_FLAGS:-}" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" > /dev/null
       done ;;
     seeds8)  # nebjax train --env reacher2d --seeds 8, cold, until all eight pass the rule
       rm -rf /tmp/cache-seeds8 /tmp/seeds8; mkdir -p /tmp/cache-seeds8
-      cmd="--env reacher2d --seeds 8 --stop_when_solved true --max_seconds ${SEEDS8_SECONDS:-200} --checkpoint_every 0"
+      cmd="--env reacher2d --seeds 8 --stop_when_solved true --max_seconds ${SEEDS8_SECONDS:-200} --checkpoint_every 0 ${SEEDS8_FLAGS:-}"
       # shellcheck disable=SC2086
       JAX_COMPILATION_CACHE_DIR=/tmp/cache-seeds8 timeout $((${SEEDS8_SECONDS:-200} + 40)) \
         $py -m train.cli train $cmd --quiet --out /tmp/seeds8 > /tmp/seeds8.log 2>&1
       tail -2 /tmp/seeds8.log
       $py -m benchmarks.target_summary --seeds_run /tmp/seeds8 --out "$out/${SEEDS8_NAME:-seeds8}.json" \
-        --flags "$prec$cmd" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" ;;
+        --flags "$cmd" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" ;;
     warm)  # the default command, short, twice on one compilation cache: cold, then warm
       rm -rf /tmp/cache-warm; mkdir -p /tmp/cache-warm
       for i in 1 2; do

@@ -706,7 +706,10 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
         "env": env,
     }
     # A run saved before a setting existed has the value that setting's absence meant.
-    before = {"train": {f.name: f.default for f in dataclasses.fields(type(tc))}}
+    before = {
+        "train": {f.name: f.default for f in dataclasses.fields(type(tc))},
+        "learner": {f.name: f.default for f in dataclasses.fields(type(lc))},
+    }
     for group, values in want.items():
         for key, value in values.items():
             got = saved.get(group, {}).get(key, before.get(group, {}).get(key))

@@ -50,6 +50,32 @@ def test_the_training_chunk_keeps_the_networks_at_the_default():
     assert "HIGHEST" in found  # the physics
 
 
+def test_learner_matmul_precision_sets_the_networks_dots_and_not_the_physics():
+    """``--learner.matmul_precision BF16_BF16_F32``: every network dot of the chunk is
+    lowered with the bfloat16 algorithm, the physics' stay float32, the parameters' shapes
+    and dtypes are the default's (checkpoints are interchangeable); a bad value is named."""
+    from train.ddpg import LearnerConfig
+
+    default = make_trainer("reacher2d", num_envs=16, iterations=2)
+    bf16 = make_trainer("reacher2d", num_envs=16, iterations=2, matmul_precision="BF16_BF16_F32")
+    assert bf16.learner.matmul_precision == "BF16_BF16_F32"
+    text = jax.jit(bf16.chunk).lower(jax.eval_shape(bf16.init_runs)).as_text()
+    dots = [x for x in text.splitlines() if "stablehlo.dot_general" in x]
+    algorithm = [x for x in dots if "lhs_precision_type = bf16" in x]
+    assert algorithm and all("DEFAULT" in x for x in algorithm)
+    assert all("HIGHEST" in x for x in dots if x not in algorithm)  # the physics
+    plain = jax.jit(default.chunk).lower(jax.eval_shape(default.init_runs)).as_text()
+    assert "lhs_precision_type" not in plain
+    # The same number of network dots, now all with the algorithm.
+    assert len(algorithm) == sum(
+        1 for x in plain.splitlines() if "stablehlo.dot_general" in x and "DEFAULT" in x
+    )
+    shapes = lambda t: jax.tree.map(lambda x: (x.shape, x.dtype), t.params_like())  # noqa: E731
+    assert shapes(bf16) == shapes(default)
+    with pytest.raises(ValueError, match="matmul_precision"):
+        LearnerConfig(matmul_precision="bfloat16")
+
+
 @pytest.mark.parametrize("flag, seen", [("default", None), ("float32", "float32")])
 def test_the_throughput_benchmark_sets_the_physics_precision_and_restores_it(
     flag, seen, tmp_path, monkeypatch

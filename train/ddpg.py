@@ -56,6 +56,11 @@ class LearnerConfig:
         all update the critic and only the last updates the actor and the targets (on that
         step's minibatch); ``updates_per_step`` must be a multiple of it. 1 updates all
         three every step (Algorithm 1).
+      matmul_precision: how the networks' dense layers compute their float32 dots (the
+        physics keeps its own, :class:`envs.base.MjxEnv`): ``"default"`` is JAX's default
+        (TensorFloat32 on recent NVIDIA GPUs, float32 on a CPU), or a dot algorithm:
+        ``"F32_F32_F32"`` (float32), ``"TF32_TF32_F32"``, ``"BF16_BF16_F32"`` (bfloat16
+        inputs, float32 sums). Parameters and optimiser state stay float32.
     """
 
     actor_lr: float = 1e-3
@@ -80,6 +85,7 @@ class LearnerConfig:
     n_step: int = struct.field(pytree_node=False, default=1)
     noise_spread: float = 0.0
     policy_delay: int = struct.field(pytree_node=False, default=1)
+    matmul_precision: str = struct.field(pytree_node=False, default="default")
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -108,6 +114,11 @@ class LearnerConfig:
             "noise_spread": 0 <= self.noise_spread <= 1,
             "policy_delay": self.policy_delay >= 1,
         }
+        if self.matmul_precision not in MATMUL_PRECISIONS:
+            raise ValueError(
+                f"learner.matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, got "
+                f"{self.matmul_precision!r}"
+            )
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"learner.{name} has an invalid value: {getattr(self, name)!r}")
@@ -121,6 +132,9 @@ class LearnerConfig:
                 f"learner.policy_delay ({self.policy_delay})"
             )
 
+
+# LearnerConfig.matmul_precision's values: JAX's default, or a dot algorithm's name.
+MATMUL_PRECISIONS = ("default", "F32_F32_F32", "TF32_TF32_F32", "BF16_BF16_F32")
 
 # The learner's fields that may be traced (``--sweep learner.actor_lr=1e-4,3e-4``): those
 # not marked static above, as TankConfig's numeric fields are (nebjax.fields.traced_fields).
@@ -146,11 +160,16 @@ class DDPG:
         self.config = config
         self.obs_size = obs_size
         self.action_size = action_size
+        precision = None if config.matmul_precision == "default" else config.matmul_precision
         self.actor = Actor(
-            action_size, config.actor_hidden, config.layer_norm, config.actor_final_scale
+            action_size,
+            config.actor_hidden,
+            config.layer_norm,
+            config.actor_final_scale,
+            precision=precision,
         )
         critic = TwinCritic if config.twin_critic else Critic
-        self.critic = critic(config.critic_hidden, config.layer_norm)
+        self.critic = critic(config.critic_hidden, config.layer_norm, precision=precision)
         self.actor_tx = optax.adam(config.actor_lr)
         self.critic_tx = optax.adam(config.critic_lr)
 
