@@ -588,7 +588,7 @@ def write_startup(run_dir, t_start, t_built, timing, t_chunk, first_row: float) 
     their compiles overlap; the first chunk waits for its own."""
     rec = {"trainer_built": t_built - t_start, "traced": timing.get("traced_at", t_built) - t_start}
     for name in ("init", "chunk", "eval"):
-        for part in ("trace", "lower", "compile"):
+        for part in ("trace", "load", "lower", "compile"):
             if f"{name}_{part}_s" in timing:
                 rec[f"{name}_{part}_s"] = timing[f"{name}_{part}_s"]
         if f"{name}_compiled_at" in timing:
@@ -596,6 +596,9 @@ def write_startup(run_dir, t_start, t_built, timing, t_chunk, first_row: float) 
     rec["first_chunk_started"] = t_chunk - t_start
     rec["first_row"] = first_row
     rec = {k: round(v, 3) for k, v in rec.items()}
+    for name in ("init", "chunk", "eval"):  # exported now, or read back from the store
+        if f"{name}_program" in timing:
+            rec[f"{name}_program"] = timing[f"{name}_program"]
     atomic_json(os.path.join(run_dir, "startup.json"), rec)
     return rec
 

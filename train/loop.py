@@ -32,6 +32,7 @@ from envs.registry import TANK_ALIASES
 from nebjax.fields import traced_fields
 from nebjax.tank import TankConfig
 from nebjax.wrapper import AutoResetWrapper, with_tank
+from train import programs as programs_mod
 from train.ddpg import DDPG, TRACEABLE, AgentState, LearnerConfig
 from train.replay import (
     ReplayBuffer,
@@ -306,6 +307,7 @@ class Trainer:
                 config.teacher, config.env, config.teacher_run
             )
         self.env, self.neb_env, self.episode_length = make_env(config, tank, **overrides)
+        self.env_overrides = overrides
         self._eval_overrides = dict(overrides, tank=tank)
         if config.eval_physics:
             self._eval_overrides["physics"] = config.eval_physics
@@ -448,14 +450,20 @@ class Trainer:
             return None
         return jnp.asarray(sweep if self.config.runs > 1 else sweep[0])
 
-    def _init_program(self) -> tuple[Any, tuple]:
-        """The jitted initialiser of every run and its arguments (see :meth:`init_runs`)."""
+    def _init_callable(self) -> tuple[Any, tuple]:
+        """The initialiser of every run (vmapped where there are several) and its arguments
+        (see :meth:`init_runs`)."""
         c = self.config
         if c.runs == 1:
-            return jax.jit(self.init), (jax.random.PRNGKey(c.seed), self.sweep_argument())
+            return self.init, (jax.random.PRNGKey(c.seed), self.sweep_argument())
         seeds = c.seed + np.arange(c.runs) % c.seeds
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-        return jax.jit(jax.vmap(self.init)), (keys, self.sweep_argument())
+        return jax.vmap(self.init), (keys, self.sweep_argument())
+
+    def _init_program(self) -> tuple[Any, tuple]:
+        """The jitted initialiser of every run and its arguments (see :meth:`init_runs`)."""
+        fn, args = self._init_callable()
+        return jax.jit(fn), args
 
     def init_runs(self) -> LoopState:
         """One state per run, stacked on a leading axis when there are several; sharded.
@@ -525,7 +533,9 @@ class Trainer:
             self.shardings(shapes),
         )
 
-    def compile_programs(self, eval_key: jax.Array, evaluate: bool = True) -> Programs:
+    def compile_programs(
+        self, eval_key: jax.Array, evaluate: bool = True, stored: bool = True
+    ) -> Programs:
         """The run's three programs (initialiser, chunk, evaluation), each compiled in a
         background thread as soon as it is traced; ``evaluate=False`` (a run that never
         evaluates) leaves the evaluation out, ``Programs.evaluate`` is then None.
@@ -538,8 +548,16 @@ class Trainer:
         chunk and the evaluation are traced from the shapes and placements of the state (no
         state needs to exist).
         Each returned program blocks on first call until its compile is done.
+
+        With JAX's compilation cache on and ``stored`` (the default), each program is read
+        back from :mod:`train.programs`' store where a run of the same configuration left it,
+        or exported and stored now: a later run skips the traces and lowerings.
+
         ``Programs.timing`` fills in as they go: each program's trace, lower and compile
-        seconds and the clock time (``time.time()``) its compile ended.
+        seconds and the clock time (``time.time()``) its compile ended; with the store, a
+        program's ``{name}_trace_s`` (trace, lowering and export) or ``{name}_load_s`` (read
+        back and lowered), and ``{name}_program``: ``exported``, ``stored`` or ``traced`` (not
+        exportable: traced as without the store).
         """
         import concurrent.futures
 
@@ -564,24 +582,57 @@ class Trainer:
             timing[f"{name}_compiled_at"] = time.time()
             return out
 
+        store = programs_mod.ProgramStore.for_trainer(self) if stored else None
+
+        def prepared(name, fn, args, donate):  # stored, or traced, exported and stored
+            t = time.time()
+            p = store.prepare(programs_mod.program_key(self, name), fn, args, donate)
+            timing[f"{name}_{'load' if p.kind == 'stored' else 'trace'}_s"] = time.time() - t
+            timing[f"{name}_program"] = p.kind
+            return p
+
+        def compiled_flat(name, p):
+            return programs_mod.FlatProgram(compiled(name, p.lowered), p.out_tree)
+
         # The chunk's compile is the longest: it starts first, and every trace and lowering
         # (which hold Python's lock) runs here, none beside another in a thread.
         pool = concurrent.futures.ThreadPoolExecutor(3, thread_name_prefix="nebjax-compile")
-        init_fn, init_args = self._init_program()
-        init = traced("init", init_fn, *init_args)
-        state = self.state_spec(init.out_info)
-        chunk = traced("chunk", self.chunk_fn(), state)
-        chunk_done = pool.submit(compiled, "chunk", lowered("chunk", chunk))
-        init_done = pool.submit(compiled, "init", lowered("init", init))
+        init_fn, init_args = self._init_callable()
+        chunk_fn = self.chunk if self.config.runs == 1 else jax.vmap(self.chunk)
+        evaluate_fn = self.evaluate if self.config.runs == 1 else jax.vmap(self.evaluate)
+        if store is None:
+            init = traced("init", jax.jit(init_fn), *init_args)
+            state = self.state_spec(init.out_info)
+            chunk = traced("chunk", jax.jit(chunk_fn, donate_argnums=0), state)
+            chunk_done = pool.submit(compiled, "chunk", lowered("chunk", chunk))
+            init_done = pool.submit(compiled, "init", lowered("init", init))
+        else:
+            init_p = prepared("init", init_fn, init_args, False)
+            shapes = [
+                jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
+                for a in init_p.out_avals
+            ]
+            state = self.state_spec(jax.tree.unflatten(init_p.out_tree, shapes))
+            chunk_p = prepared("chunk", chunk_fn, (state,), True)
+            chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
+            init_done = pool.submit(compiled_flat, "init", init_p)
         keys = self.eval_keys(eval_key)
         if evaluate:
-            self.eval_env  # noqa: B018 (built here, outside the trace: its model is a constant)
-            ev = traced("eval", self.evaluate_fn(), state.agent.actor, keys, state.sweep)
-            ev = lowered("eval", ev)
+            eval_args = (state.agent.actor, keys, state.sweep)
+            self.eval_env  # noqa: B018 (built here, outside a trace: its model is a constant)
+            if store is None:
+                ev = traced("eval", jax.jit(evaluate_fn), *eval_args)
+                ev = lowered("eval", ev)
 
-            def eval_after_chunk():  # not beside the chunk's: the first row waits for that one
-                concurrent.futures.wait([chunk_done])
-                return compiled("eval", ev)
+                def eval_after_chunk():  # not beside the chunk's: the first row waits for that
+                    concurrent.futures.wait([chunk_done])
+                    return compiled("eval", ev)
+            else:
+                ev_p = prepared("eval", evaluate_fn, eval_args, False)
+
+                def eval_after_chunk():
+                    concurrent.futures.wait([chunk_done])
+                    return compiled_flat("eval", ev_p)
 
             evaluate = _Compiling(pool.submit(eval_after_chunk))
         timing["traced_at"] = time.time()

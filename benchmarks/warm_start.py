@@ -1,0 +1,70 @@
+"""A run's start-up on an empty compilation cache, then on the cache it filled.
+
+``python -m benchmarks.warm_start --out FILE.json --label NAME [--runs 3] -- [nebjax train
+flags]`` starts ``nebjax train`` with the flags ``--runs`` times, one after another, on one
+new compilation cache folder: the first run compiles (and exports its programs,
+:mod:`train.programs`), the later ones load. Each run's ``startup.json`` (seconds from the
+process's start to the trainer, the traces, each compile, the first row) and its wall time
+are added to ``FILE.json`` under ``NAME`` with the device JAX used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--label", required=True)
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
+    args, flags = p.parse_known_args(argv)
+    flags = [f for f in flags if f != "--"]
+    if args.runs < 2:
+        p.error("--runs must be at least 2 (one cold, then warm)")
+    root = tempfile.mkdtemp(prefix="nebjax-warm-")
+    cache = os.path.join(root, "cache")
+    rows = []
+    try:
+        for i in range(args.runs):
+            out = os.path.join(root, f"run{i}")
+            cmd = [sys.executable, "-m", "train.cli", "train", *flags]
+            cmd += ["--compile_cache", cache, "--quiet", "--out", out]
+            t = time.perf_counter()
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
+            wall = time.perf_counter() - t
+            if done.returncode != 0:
+                sys.exit(f"run {i} failed ({done.returncode}):\n{done.stderr[-3000:]}")
+            with open(os.path.join(out, "startup.json")) as f:
+                rec = {"run": i, "cache": "empty" if i == 0 else "filled", **json.load(f)}
+            rec["wall_s"] = round(wall, 3)
+            rows.append(rec)
+            print(json.dumps(rec), flush=True)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    import jax
+
+    from train.api import atomic_json
+
+    data = {}
+    if os.path.exists(args.out):
+        with open(args.out) as f:
+            data = json.load(f)
+    data[args.label] = {
+        "device": jax.devices()[0].device_kind,
+        "flags": flags,
+        "runs": rows,
+    }
+    atomic_json(args.out, data)
+
+
+if __name__ == "__main__":
+    main()

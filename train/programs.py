@@ -1,0 +1,288 @@
+"""Stored programs: a second run of one configuration skips tracing its programs.
+
+JAX's persistent compilation cache (``--compile_cache``) keeps the XLA compile of a program
+it has seen, but each run still traces and lowers its three programs (initialiser, chunk,
+evaluation) before the cache is asked: seconds of Python for the reacher's recipe. With the
+cache on, nebjax also keeps each program as :mod:`jax.export` writes it (its StableHLO with
+the shapes and tree structure of its arguments and results) in ``nebjax-programs/`` inside
+the cache folder. A later run whose key matches deserialises the program instead of tracing
+it and compiles it, which the compilation cache then answers. A run on an empty cache
+exports its programs (a trace and a lowering, as before) and compiles the exported form, so
+the first and the later runs compile one and the same module.
+
+The key is a hash of everything a program's trace depends on: the program's name, the run's
+settings that reach a trace (:class:`train.loop.TrainConfig` less the fields only the host
+reads, :class:`train.learner.LearnerConfig`, the tank, the env's settings), the source of
+nebjax's packages (``nebjax``, ``envs`` with its MJCF files, ``train``), the versions of the
+libraries traced through (jax, jaxlib, mujoco, mujoco-mjx, brax, flax, optax), the JAX
+settings that change a trace, and the device's platform and kind. A stored program whose
+argument shapes or tree differ from the run's is not used.
+
+Not stored: a run on several devices (a mesh), a run with a teacher (its critic's
+parameters, read from files, are constants of the programs), a task defined outside nebjax's
+packages (``MODULE:TASK``: its source is not in the key), and any run where ``flatbuffers``
+(which :mod:`jax.export` serialises with) is not installed. A program that cannot be
+exported or read back is traced as before, with a warning.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import os
+import pickle
+import warnings
+from importlib import metadata
+from typing import Any
+
+import jax
+
+FOLDER = "nebjax-programs"
+FORMAT = 1
+
+# TrainConfig fields read only by the host loop (stopping, logging cadence, checkpoints,
+# seeds passed as arguments): they never reach a trace, so they stay out of the key.
+HOST_ONLY = frozenset(
+    {
+        "total_steps",
+        "seed",
+        "eval_every",
+        "eval_from",
+        "checkpoint_every",
+        "max_seconds",
+        "solve_rate",
+        "stop_when_solved",
+        "solved_seeds",
+        "deterministic",  # an XLA flag: the compilation cache's key holds it
+    }
+)
+LIBRARIES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "numpy")
+JAX_SETTINGS = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+    "jax_numpy_dtype_promotion",
+    "jax_enable_custom_prng",
+)
+PACKAGES = ("nebjax", "envs", "train")
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 of nebjax's packages: every ``.py`` and ``.xml`` file, with its path."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    h = hashlib.sha256()
+    for pkg in PACKAGES:
+        for folder, dirs, files in sorted(os.walk(os.path.join(root, pkg))):
+            dirs.sort()
+            for name in sorted(files):
+                if name.endswith((".py", ".xml")):
+                    path = os.path.join(folder, name)
+                    h.update(os.path.relpath(path, root).encode())
+                    with open(path, "rb") as f:
+                        h.update(hashlib.sha256(f.read()).digest())
+    return h.hexdigest()
+
+
+@functools.cache
+def _versions() -> str:
+    out = []
+    for lib in LIBRARIES:
+        try:
+            out.append(f"{lib}={metadata.version(lib)}")
+        except metadata.PackageNotFoundError:
+            out.append(f"{lib}=-")
+    return ",".join(out)
+
+
+def _settings(obj: Any) -> Any:
+    """A stable, hashable form of a run's settings (dataclasses, dicts, tuples)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return (type(obj).__qualname__, _settings(dataclasses.asdict(obj)))
+    if isinstance(obj, dict):
+        return tuple(sorted((str(k), _settings(v)) for k, v in obj.items()))
+    if isinstance(obj, list | tuple):
+        return tuple(_settings(v) for v in obj)
+    if hasattr(obj, "shape") and hasattr(obj, "dtype"):  # an array: its bytes (a repr elides)
+        import numpy as np
+
+        a = np.asarray(obj)
+        return ("array", a.shape, str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest())
+    return obj
+
+
+def why_not_stored(trainer) -> str | None:
+    """The reason ``trainer``'s programs are not stored, or None where they are."""
+    import envs
+
+    if trainer.mesh is not None:
+        return "a run on several devices"
+    if trainer.config.teacher:
+        return "a run with a teacher"
+    spec = envs.spec(trainer.config.env)
+    for part in (spec.task, spec.success_rule, spec.task_config):
+        module = getattr(part, "__module__", None) or ""
+        if part is not None and module.split(".")[0] not in PACKAGES:
+            return f"a task defined outside nebjax's packages ({module})"
+    try:
+        import flatbuffers  # noqa: F401 (what jax.export serialises with)
+    except ImportError:
+        return "flatbuffers is not installed"
+    return None
+
+
+def program_key(trainer, name: str) -> str:
+    """The hash a stored program ``name`` of ``trainer``'s run is filed under."""
+    config = {k: v for k, v in dataclasses.asdict(trainer.config).items() if k not in HOST_ONLY}
+    device = jax.devices()[0]
+    parts = (
+        FORMAT,
+        name,
+        _settings(config),
+        _settings(trainer.learner),
+        _settings(trainer.neb_env.tank),
+        _settings(trainer.env_overrides),
+        _settings(trainer._eval_overrides),
+        source_digest(),
+        _versions(),
+        tuple((s, str(getattr(jax.config, s, None))) for s in JAX_SETTINGS),
+        device.platform,
+        device.device_kind,
+    )
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+
+@dataclasses.dataclass
+class Prepared:
+    """A program ready to compile: its lowering (flat arguments), how to rebuild its
+    results' tree, and the shapes of its results."""
+
+    lowered: Any
+    out_tree: Any
+    out_avals: tuple
+    kind: str  # "stored" (read back), "exported" (traced, exported, stored) or "traced"
+
+
+class FlatProgram:
+    """A compiled flat program called with the original (tree-shaped) arguments."""
+
+    def __init__(self, compiled, out_tree):
+        self.compiled, self.out_tree = compiled, out_tree
+
+    def __call__(self, *args):
+        return jax.tree.unflatten(self.out_tree, self.compiled(*jax.tree.leaves(args)))
+
+
+def _specs(leaves) -> list:
+    return [
+        jax.ShapeDtypeStruct(
+            x.shape,
+            x.dtype,
+            sharding=getattr(x, "sharding", None),
+            weak_type=getattr(x, "weak_type", False),
+        )
+        for x in leaves
+    ]
+
+
+class ProgramStore:
+    """The folder of a run's stored programs (``nebjax-programs/`` in the compilation
+    cache's folder)."""
+
+    def __init__(self, folder: str):
+        self.folder = folder
+
+    @classmethod
+    def for_trainer(cls, trainer) -> ProgramStore | None:
+        """The store of the compilation cache JAX uses now, or None where the cache is off
+        or the run's programs are not stored (:func:`why_not_stored`)."""
+        if not jax.config.jax_enable_compilation_cache:
+            return None
+        cache = jax.config.jax_compilation_cache_dir
+        if not cache or why_not_stored(trainer):
+            return None
+        return cls(os.path.join(cache, FOLDER))
+
+    def path(self, key: str) -> str:
+        return os.path.join(self.folder, f"{key}.jaxexport")
+
+    def load(self, key: str, in_tree, specs: list) -> tuple[Any, Any] | None:
+        """The stored (Exported, out_tree) for ``key`` if its arguments are ``in_tree`` of
+        ``specs``; None if none is stored or it does not match (then it is replaced)."""
+        path = self.path(key)
+        if not os.path.exists(path):
+            return None
+        try:
+            with open(path, "rb") as f:
+                rec = pickle.load(f)
+            if rec.get("format") != FORMAT or rec["in_tree"] != in_tree:
+                return None
+            exported = jax.export.deserialize(bytearray(rec["exported"]))
+            avals = [(a.shape, a.dtype) for a in exported.in_avals]
+            if avals != [(s.shape, s.dtype) for s in specs]:
+                return None
+            return exported, rec["out_tree"]
+        except Exception as e:  # a damaged or foreign file: traced again, then replaced
+            warnings.warn(
+                f"nebjax: stored program {path} not used ({type(e).__name__}: {e})", stacklevel=2
+            )
+            return None
+
+    def save(self, key: str, exported, in_tree, out_tree) -> None:
+        """Write one program atomically (a reader never sees half a file)."""
+        try:
+            data = pickle.dumps(
+                {
+                    "format": FORMAT,
+                    "exported": bytes(exported.serialize()),
+                    "in_tree": in_tree,
+                    "out_tree": out_tree,
+                }
+            )
+            os.makedirs(self.folder, exist_ok=True)
+            tmp = f"{self.path(key)}.{os.getpid()}.tmp"
+            with open(tmp, "wb") as f:
+                f.write(data)
+            os.replace(tmp, self.path(key))
+        except Exception as e:  # unpicklable, or a folder one may not write: run on unstored
+            warnings.warn(f"nebjax: program not stored ({type(e).__name__}: {e})", stacklevel=2)
+
+    def prepare(self, key: str, fn, args: tuple, donate: bool) -> Prepared:
+        """``fn(*args)`` lowered from its stored export, or traced, exported and stored now.
+
+        ``args`` are arrays or :class:`jax.ShapeDtypeStruct` trees; ``donate`` gives every
+        argument's buffers to the program (the chunk's state)."""
+        leaves, in_tree = jax.tree.flatten(args)
+        specs = _specs(leaves)
+        donated = tuple(range(len(specs))) if donate else ()
+        found = self.load(key, in_tree, specs)
+        stored = found is not None
+        if stored:
+            exported, out_tree = found
+        else:
+            box = {}
+
+            def flat(*xs):
+                out = fn(*jax.tree.unflatten(in_tree, list(xs)))
+                ys, box["out_tree"] = jax.tree.flatten(out)
+                return ys
+
+            jitted = jax.jit(flat, donate_argnums=donated)
+            try:
+                # Our own store, read back only by the same versions on the same platform: a
+                # custom call's stability across versions does not matter here.
+                exported = jax.export.export(
+                    jitted, disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("ALL")]
+                )(*specs)
+            except Exception as e:  # not exportable: traced and lowered as before
+                warnings.warn(f"nebjax: program not stored ({type(e).__name__}: {e})", stacklevel=2)
+                traced = jitted.trace(*specs)
+                out = tuple(traced.out_info)
+                return Prepared(traced.lower(), box["out_tree"], out, "traced")
+            out_tree = box["out_tree"]
+            self.save(key, exported, in_tree, out_tree)
+        lowered = jax.jit(exported.call, donate_argnums=donated).trace(*specs).lower()
+        kind = "stored" if stored else "exported"
+        return Prepared(lowered, out_tree, tuple(exported.out_avals), kind)
