@@ -50,8 +50,7 @@ def main(argv=None) -> None:
             print(json.dumps(rec), flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    import jax
-
+    from benchmarks.common import device_info
     from train.api import atomic_json
 
     data = {}
@@ -59,7 +58,7 @@ def main(argv=None) -> None:
         with open(args.out) as f:
             data = json.load(f)
     data[args.label] = {
-        "device": jax.devices()[0].device_kind,
+        **device_info(),
         "flags": flags,
         "runs": rows,
     }
