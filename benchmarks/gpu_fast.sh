@@ -7,7 +7,8 @@
 # (the default command, seeds 0-4 one at a time, cold), startup-flags (XLA compile settings),
 # compile (XLA's phase timers for the chunk's compile, then compile settings), passes
 # (XLA's per-pass times for each program), flags (the default command, short, per XLA_FLAGS),
-# seeds8 (the default command with --seeds 8, cold), warm (its first row cold, then warm),
+# seeds8 (the default command with --seeds 8, cold), warm (its first row cold, then twice
+# warm, benchmarks/warm_start.py),
 # putmodel (mjx.put_model's cost, benchmarks/put_model.py). SEEDS8_FLAGS adds flags to
 # seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
 # its summary.
@@ -158,16 +159,11 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       tail -2 /tmp/seeds8.log
       $py -m benchmarks.target_summary --seeds_run /tmp/seeds8 --out "$out/${SEEDS8_NAME:-seeds8}.json" \
         --flags "$cmd" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" ;;
-    warm)  # the default command, short, twice on one compilation cache: cold, then warm
-      rm -rf /tmp/cache-warm; mkdir -p /tmp/cache-warm
-      for i in 1 2; do
-        rm -rf /tmp/warm-run
-        JAX_COMPILATION_CACHE_DIR=/tmp/cache-warm timeout 120 $py -m train.cli train \
-          --env reacher2d --total_steps 409600 --checkpoint_every 0 --quiet \
-          --out /tmp/warm-run > /tmp/warm-run.log 2>&1
-        $py -c "import json; print(json.dumps({'run': $i, **json.load(open('/tmp/warm-run/startup.json'))}))" \
-          | tee -a "$out/warm-startup.jsonl"
-      done ;;
+    warm)  # the default command, short, three times on one compilation cache: cold, then
+      # warm (stored programs need flatbuffers: fetch-wheels.sh flatbuffers==25.12.19)
+      timeout 300 $py -m benchmarks.warm_start --out "$out/warm-start.json" --runs 3 \
+        --label "default command, short" -- --env reacher2d --total_steps 409600 \
+        --checkpoint_every 0 ;;
     putmodel)  # what mjx.put_model costs on the accelerator, and cheaper ways to the same model
       timeout 120 $py -m benchmarks.put_model | tee "$out/put-model.json" ;;
     *) echo "unknown part $part" >&2 ;;

@@ -5,7 +5,7 @@ flags]`` starts ``nebjax train`` with the flags ``--runs`` times, one after anot
 new compilation cache folder: the first run compiles (and exports its programs,
 :mod:`train.programs`), the later ones load. Each run's ``startup.json`` (seconds from the
 process's start to the trainer, the traces, each compile, the first row) and its wall time
-are added to ``FILE.json`` under ``NAME`` with the device JAX used.
+are added to ``FILE.json`` under ``NAME``, each as it ends, with the device JAX used.
 """
 
 from __future__ import annotations
@@ -30,9 +30,24 @@ def main(argv=None) -> None:
     flags = [f for f in flags if f != "--"]
     if args.runs < 2:
         p.error("--runs must be at least 2 (one cold, then warm)")
+    from train.api import atomic_json
+
+    # The device, asked in a child process so that this one never holds the accelerator.
+    probe = (
+        "import json; from benchmarks.common import device_info; print(json.dumps(device_info()))"
+    )
+    info = json.loads(
+        subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+        .stdout.strip()
+        .splitlines()[-1]
+    )
+    data = {}
+    if os.path.exists(args.out):
+        with open(args.out) as f:
+            data = json.load(f)
+    data[args.label] = {**info, "flags": flags, "runs": []}
     root = tempfile.mkdtemp(prefix="nebjax-warm-")
     cache = os.path.join(root, "cache")
-    rows = []
     try:
         for i in range(args.runs):
             out = os.path.join(root, f"run{i}")
@@ -46,23 +61,11 @@ def main(argv=None) -> None:
             with open(os.path.join(out, "startup.json")) as f:
                 rec = {"run": i, "cache": "empty" if i == 0 else "filled", **json.load(f)}
             rec["wall_s"] = round(wall, 3)
-            rows.append(rec)
+            data[args.label]["runs"].append(rec)
+            atomic_json(args.out, data)  # each run as it ends: a cut-off call keeps its runs
             print(json.dumps(rec), flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    from benchmarks.common import device_info
-    from train.api import atomic_json
-
-    data = {}
-    if os.path.exists(args.out):
-        with open(args.out) as f:
-            data = json.load(f)
-    data[args.label] = {
-        **device_info(),
-        "flags": flags,
-        "runs": rows,
-    }
-    atomic_json(args.out, data)
 
 
 if __name__ == "__main__":
