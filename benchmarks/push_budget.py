@@ -267,7 +267,7 @@ def _measured_lines(rec: dict) -> list[str]:
             f"The trained actors' pushes at K = {k}: "
             + ", ".join(
                 f"{c['energy_out_j']:.1f} J out, lowest level {c['lowest_level_j']:.1f} J at "
-                f"{m} kg ({c['runs']} runs)"
+                f"{m} kg ({c['runs']} run{'s' * (c['runs'] != 1)})"
                 for m, c in cells.items()
             )
             + "."

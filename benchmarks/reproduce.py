@@ -292,6 +292,9 @@ def item_tracking(out: str, budget: dict, training_dir: str) -> dict:
 
 
 POLICY = "policy.msgpack"  # fig4.8's first seed's actor parameters, the video's policy
+# Raw run data a report lists but committed results never hold (the patterns .gitignore keeps
+# out of benchmarks/results/; tests/test_reproduce_report.py holds the two lists together).
+RAW_FILES = ("tank.png", "return.png", "metrics.csv", "*.msgpack", "*.mp4")
 
 
 def _tracking_video(out: str, budget: dict, trainer, actor) -> dict:
@@ -876,23 +879,33 @@ def report(
         "| item | thesis | nebjax | verdict | device | s |",
         "|---|---|---|---|---|---:|",
     ]
-    total = 0.0
+    total, reused = 0.0, []
     for item in ITEMS:
         r = results.get(item)
         if r:
             where = r.get("device", {}).get("device", "")
             sec = r.get("seconds")
-            total += sec or 0.0
+            if "reused" in r:  # built from a study run before: its seconds are not the study's
+                reused.append(item)
+                shown = "reused"
+            else:
+                total += sec or 0.0
+                shown = "" if sec is None else f"{sec:.0f}"
             lines.append(
-                f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} | {where} | "
-                f"{'' if sec is None else f'{sec:.0f}'} |"
+                f"| {item} | {r['thesis']} | {r['value']} | {r['verdict']} | {where} | {shown} |"
             )
         elif item in unfinished:
             lines.append(f"| {item} | | unfinished: {unfinished[item]} | | | |")
         else:
             lines.append(f"| {item} | | not run | | | |")
     if results:
-        lines += ["", f"Total of the items' seconds: {total:.0f} s."]
+        timed = len([i for i in results if i in ITEMS]) - len(reused)
+        note = f"; not counted, built from studies run before: {', '.join(reused)}"
+        lines += [
+            "",
+            f"Total of the items' seconds: {total:.0f} s ({timed} item{'s' * (timed != 1)}"
+            f"{note if reused else ''}).",
+        ]
     if compare:
         lines += ["", *seed_sets(results, compare)]
     for item in ITEMS:
@@ -902,11 +915,7 @@ def report(
         lines += ["", f"## {item}", "", r["value"] + ".", ""]
         if r.get("explanation"):
             lines += [f"- {x}" for x in r["explanation"]] + [""]
-        for name in r.get("files", []):
-            if name.endswith(".png"):
-                lines.append(f"![{name}]({item}/{name})")
-            else:
-                lines.append(f"- [{name}]({item}/{name})")
+        lines += [_file_line(out, item, name) for name in r.get("files", [])]
         if isinstance(r.get("video"), str):
             lines.append(f"Video: {r['video']}")
         elif isinstance(r.get("video"), dict) and "rendered_on" in r["video"]:
@@ -916,6 +925,20 @@ def report(
         f.write(text)
     os.replace(os.path.join(out, "report.md.tmp"), os.path.join(out, "report.md"))
     return text
+
+
+def _file_line(out: str, item: str, name: str) -> str:
+    """The report's line for one of an item's files: a link (a plot shown) where the file is
+    in the item's folder, a note where it is raw run data (:data:`RAW_FILES`) or absent."""
+    import fnmatch
+
+    if not os.path.exists(os.path.join(out, item, name)):
+        return f"- {name} (not in this folder)"
+    if any(fnmatch.fnmatch(name, pattern) for pattern in RAW_FILES):
+        return f"- [{name}]({item}/{name}) (raw run data: never committed with the results)"
+    if name.endswith(".png"):
+        return f"![{name}]({item}/{name})"
+    return f"- [{name}]({item}/{name})"
 
 
 def verdict_kind(verdict: str) -> str:
