@@ -31,7 +31,12 @@ def test_readme_python_example_trains_writes_the_run_and_acts(tmp_path, monkeypa
     assert saved["train"]["total_steps"] == 3200 and saved["recipe"] == "cpu"
     rows = [json.loads(x) for x in open(run_dir / "metrics.jsonl")]
     assert [r["step"] for r in rows] == [3200]
-    assert (run_dir / "startup.json").exists() and (run_dir / "checkpoints").is_dir()
+    assert (run_dir / "checkpoints").is_dir()
+    startup = json.load(open(run_dir / "startup.json"))  # seconds from the run's start
+    assert startup["trainer_built"] <= startup["traced"] <= startup["first_row"]
+    for name in ("init", "chunk"):
+        assert 0 < startup[f"{name}_compile_started"] <= startup[f"{name}_compiled"]
+    assert startup["chunk_compiled"] <= startup["first_row"]
 
 
 @pytest.mark.parametrize(

@@ -588,11 +588,13 @@ def write_startup(run_dir, t_start, t_built, timing, t_chunk, first_row: float) 
     their compiles overlap; the first chunk waits for its own."""
     rec = {"trainer_built": t_built - t_start, "traced": timing.get("traced_at", t_built) - t_start}
     for name in ("init", "chunk", "eval"):
-        for part in ("trace", "load", "lower", "compile"):
+        for part in ("trace", "load", "shapes", "lower", "compile"):
             if f"{name}_{part}_s" in timing:
                 rec[f"{name}_{part}_s"] = timing[f"{name}_{part}_s"]
         if f"{name}_compiled_at" in timing:
-            rec[f"{name}_compiled"] = timing[f"{name}_compiled_at"] - t_start
+            done = timing[f"{name}_compiled_at"]
+            rec[f"{name}_compile_started"] = done - timing[f"{name}_compile_s"] - t_start
+            rec[f"{name}_compiled"] = done - t_start
     rec["first_chunk_started"] = t_chunk - t_start
     rec["first_row"] = first_row
     rec = {k: round(v, 3) for k, v in rec.items()}

@@ -551,7 +551,9 @@ class Trainer:
 
         With JAX's compilation cache on and ``stored`` (the default), each program is read
         back from :mod:`train.programs`' store where a run of the same configuration left it,
-        or exported and stored now: a later run skips the traces and lowerings.
+        or exported and stored now: a later run skips the traces and lowerings. Where the
+        initialiser is not stored yet, the state's shapes come from a trace of it
+        (``init_shapes_s``) and it is exported only once the chunk's compile has started.
 
         ``Programs.timing`` fills in as they go: each program's trace, lower and compile
         seconds and the clock time (``time.time()``) its compile ended; with the store, a
@@ -607,14 +609,26 @@ class Trainer:
             chunk_done = pool.submit(compiled, "chunk", lowered("chunk", chunk))
             init_done = pool.submit(compiled, "init", lowered("init", init))
         else:
-            init_p = prepared("init", init_fn, init_args, False)
-            shapes = [
-                jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
-                for a in init_p.out_avals
-            ]
-            state = self.state_spec(jax.tree.unflatten(init_p.out_tree, shapes))
+            # The state's shapes from the stored initialiser, else from a trace of it; the
+            # initialiser is exported only once the chunk's compile has started.
+            t = time.time()
+            init_p = store.stored(programs_mod.program_key(self, "init"), init_args)
+            if init_p is not None:
+                timing["init_load_s"] = time.time() - t
+                timing["init_program"] = init_p.kind
+                out_tree, avals = init_p.out_tree, init_p.out_avals
+                shapes = [
+                    jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in avals
+                ]
+                init_out = jax.tree.unflatten(out_tree, shapes)
+            else:
+                init_out = jax.jit(init_fn).trace(*init_args).out_info
+                timing["init_shapes_s"] = time.time() - t
+            state = self.state_spec(init_out)
             chunk_p = prepared("chunk", chunk_fn, (state,), True)
             chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
+            if init_p is None:
+                init_p = prepared("init", init_fn, init_args, False)
             init_done = pool.submit(compiled_flat, "init", init_p)
         keys = self.eval_keys(eval_key)
         if evaluate:

@@ -249,6 +249,18 @@ class ProgramStore:
         except Exception as e:  # unpicklable, or a folder one may not write: run on unstored
             warnings.warn(f"nebjax: program not stored ({type(e).__name__}: {e})", stacklevel=2)
 
+    def stored(self, key: str, args: tuple, donate: bool = False) -> Prepared | None:
+        """``key``'s stored program for ``args``, lowered, or None where none matches."""
+        leaves, in_tree = jax.tree.flatten(args)
+        specs = _specs(leaves)
+        found = self.load(key, in_tree, specs)
+        if found is None:
+            return None
+        exported, out_tree = found
+        donated = tuple(range(len(specs))) if donate else ()
+        lowered = jax.jit(exported.call, donate_argnums=donated).trace(*specs).lower()
+        return Prepared(lowered, out_tree, tuple(exported.out_avals), "stored")
+
     def prepare(self, key: str, fn, args: tuple, donate: bool) -> Prepared:
         """``fn(*args)`` lowered from its stored export, or traced, exported and stored now.
 
