@@ -257,44 +257,41 @@ class ProgramStore:
         if found is None:
             return None
         exported, out_tree = found
+        return self._lowered(exported, out_tree, specs, donate, "stored")
+
+    @staticmethod
+    def _lowered(exported, out_tree, specs: list, donate: bool, kind: str) -> Prepared:
         donated = tuple(range(len(specs))) if donate else ()
         lowered = jax.jit(exported.call, donate_argnums=donated).trace(*specs).lower()
-        return Prepared(lowered, out_tree, tuple(exported.out_avals), "stored")
+        return Prepared(lowered, out_tree, tuple(exported.out_avals), kind)
 
     def prepare(self, key: str, fn, args: tuple, donate: bool) -> Prepared:
         """``fn(*args)`` lowered from its stored export, or traced, exported and stored now.
 
         ``args`` are arrays or :class:`jax.ShapeDtypeStruct` trees; ``donate`` gives every
         argument's buffers to the program (the chunk's state)."""
+        found = self.stored(key, args, donate)
+        if found is not None:
+            return found
         leaves, in_tree = jax.tree.flatten(args)
         specs = _specs(leaves)
-        donated = tuple(range(len(specs))) if donate else ()
-        found = self.load(key, in_tree, specs)
-        stored = found is not None
-        if stored:
-            exported, out_tree = found
-        else:
-            box = {}
+        box = {}
 
-            def flat(*xs):
-                out = fn(*jax.tree.unflatten(in_tree, list(xs)))
-                ys, box["out_tree"] = jax.tree.flatten(out)
-                return ys
+        def flat(*xs):
+            out = fn(*jax.tree.unflatten(in_tree, list(xs)))
+            ys, box["out_tree"] = jax.tree.flatten(out)
+            return ys
 
-            jitted = jax.jit(flat, donate_argnums=donated)
-            try:
-                # Our own store, read back only by the same versions on the same platform: a
-                # custom call's stability across versions does not matter here.
-                exported = jax.export.export(
-                    jitted, disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("ALL")]
-                )(*specs)
-            except Exception as e:  # not exportable: traced and lowered as before
-                warnings.warn(f"nebjax: program not stored ({type(e).__name__}: {e})", stacklevel=2)
-                traced = jitted.trace(*specs)
-                out = tuple(traced.out_info)
-                return Prepared(traced.lower(), box["out_tree"], out, "traced")
-            out_tree = box["out_tree"]
-            self.save(key, exported, in_tree, out_tree)
-        lowered = jax.jit(exported.call, donate_argnums=donated).trace(*specs).lower()
-        kind = "stored" if stored else "exported"
-        return Prepared(lowered, out_tree, tuple(exported.out_avals), kind)
+        jitted = jax.jit(flat, donate_argnums=tuple(range(len(specs))) if donate else ())
+        try:
+            # Our own store, read back only by the same versions on the same platform: a
+            # custom call's stability across versions does not matter here.
+            exported = jax.export.export(
+                jitted, disabled_checks=[jax.export.DisabledSafetyCheck.custom_call("ALL")]
+            )(*specs)
+        except Exception as e:  # not exportable: traced and lowered as before
+            warnings.warn(f"nebjax: program not stored ({type(e).__name__}: {e})", stacklevel=2)
+            traced = jitted.trace(*specs)
+            return Prepared(traced.lower(), box["out_tree"], tuple(traced.out_info), "traced")
+        self.save(key, exported, in_tree, box["out_tree"])
+        return self._lowered(exported, box["out_tree"], specs, donate, "exported")
