@@ -160,7 +160,7 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       $py -m benchmarks.target_summary --seeds_run /tmp/seeds8 --out "$out/${SEEDS8_NAME:-seeds8}.json" \
         --flags "$cmd" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" ;;
     warm)  # the default command, short, three times on one compilation cache: cold, then
-      # warm (stored programs need flatbuffers: fetch-wheels.sh flatbuffers==25.12.19)
+      # warm (stored programs need flatbuffers installed, else every run traces)
       timeout 300 $py -m benchmarks.warm_start --out "$out/warm-start.json" --runs 3 \
         --label "default command, short" -- --env reacher2d --total_steps 409600 \
         --checkpoint_every 0 ;;
