@@ -450,6 +450,10 @@ class Trainer:
             return None
         return jnp.asarray(sweep if self.config.runs > 1 else sweep[0])
 
+    def over_runs(self, fn):
+        """``fn`` of one run, vmapped over the runs where there are several."""
+        return fn if self.config.runs == 1 else jax.vmap(fn)
+
     def _init_callable(self) -> tuple[Any, tuple]:
         """The initialiser of every run (vmapped where there are several) and its arguments
         (see :meth:`init_runs`)."""
@@ -458,7 +462,7 @@ class Trainer:
             return self.init, (jax.random.PRNGKey(c.seed), self.sweep_argument())
         seeds = c.seed + np.arange(c.runs) % c.seeds
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-        return jax.vmap(self.init), (keys, self.sweep_argument())
+        return self.over_runs(self.init), (keys, self.sweep_argument())
 
     def _init_program(self) -> tuple[Any, tuple]:
         """The jitted initialiser of every run and its arguments (see :meth:`init_runs`)."""
@@ -600,12 +604,10 @@ class Trainer:
         # (which hold Python's lock) runs here, none beside another in a thread.
         pool = concurrent.futures.ThreadPoolExecutor(3, thread_name_prefix="nebjax-compile")
         init_fn, init_args = self._init_callable()
-        chunk_fn = self.chunk if self.config.runs == 1 else jax.vmap(self.chunk)
-        evaluate_fn = self.evaluate if self.config.runs == 1 else jax.vmap(self.evaluate)
         if store is None:
             init = traced("init", jax.jit(init_fn), *init_args)
             state = self.state_spec(init.out_info)
-            chunk = traced("chunk", jax.jit(chunk_fn, donate_argnums=0), state)
+            chunk = traced("chunk", self.chunk_fn(), state)
             chunk_done = pool.submit(compiled, "chunk", lowered("chunk", chunk))
             init_done = pool.submit(compiled, "init", lowered("init", init))
         else:
@@ -625,7 +627,7 @@ class Trainer:
                 init_out = jax.jit(init_fn).trace(*init_args).out_info
                 timing["init_shapes_s"] = time.time() - t
             state = self.state_spec(init_out)
-            chunk_p = prepared("chunk", chunk_fn, (state,), True)
+            chunk_p = prepared("chunk", self.over_runs(self.chunk), (state,), True)
             chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
             if init_p is None:
                 init_p = prepared("init", init_fn, init_args, False)
@@ -635,18 +637,15 @@ class Trainer:
             eval_args = (state.agent.actor, keys, state.sweep)
             self.eval_env  # noqa: B018 (built here, outside a trace: its model is a constant)
             if store is None:
-                ev = traced("eval", jax.jit(evaluate_fn), *eval_args)
-                ev = lowered("eval", ev)
-
-                def eval_after_chunk():  # not beside the chunk's: the first row waits for that
-                    concurrent.futures.wait([chunk_done])
-                    return compiled("eval", ev)
+                ev = lowered("eval", traced("eval", self.evaluate_fn(), *eval_args))
+                compile_eval = functools.partial(compiled, "eval", ev)
             else:
-                ev_p = prepared("eval", evaluate_fn, eval_args, False)
+                ev_p = prepared("eval", self.over_runs(self.evaluate), eval_args, False)
+                compile_eval = functools.partial(compiled_flat, "eval", ev_p)
 
-                def eval_after_chunk():
-                    concurrent.futures.wait([chunk_done])
-                    return compiled_flat("eval", ev_p)
+            def eval_after_chunk():  # not beside the chunk's: the first row waits for that one
+                concurrent.futures.wait([chunk_done])
+                return compile_eval()
 
             evaluate = _Compiling(pool.submit(eval_after_chunk))
         timing["traced_at"] = time.time()
@@ -797,8 +796,7 @@ class Trainer:
 
     def chunk_fn(self):
         """The jitted chunk, vmapped over runs when there are several."""
-        fn = self.chunk if self.config.runs == 1 else jax.vmap(self.chunk)
-        return jax.jit(fn, donate_argnums=0)
+        return jax.jit(self.over_runs(self.chunk), donate_argnums=0)
 
     # ---- evaluation --------------------------------------------------------------------
     def evaluate(self, actor_params: dict, key: jax.Array, sweep: jax.Array | None = None) -> dict:
@@ -836,8 +834,7 @@ class Trainer:
         return out
 
     def evaluate_fn(self):
-        fn = self.evaluate if self.config.runs == 1 else jax.vmap(self.evaluate)
-        return jax.jit(fn)
+        return jax.jit(self.over_runs(self.evaluate))
 
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
