@@ -9,8 +9,10 @@
 # (XLA's per-pass times for each program), flags (the default command, short, per XLA_FLAGS),
 # seeds8 (the default command with --seeds 8, cold), warm (its first row cold, then twice
 # warm, benchmarks/warm_start.py),
-# putmodel (mjx.put_model's cost, benchmarks/put_model.py). SEEDS8_FLAGS adds flags to
-# seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
+# putmodel (mjx.put_model's cost, benchmarks/put_model.py), imports (python -X importtime),
+# overlap (the backend started beside the imports, benchmarks/backend_overlap.py), split
+# (the chunk's compile against its halves', benchmarks/split_compile.py). SEEDS8_FLAGS adds
+# flags to seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
 # its summary.
 set -uo pipefail
 out=${1:?OUT folder}; shift
@@ -164,6 +166,14 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       timeout 300 $py -m benchmarks.warm_start --out "$out/warm-start.json" --runs 3 \
         --label "default command, short" -- --env reacher2d --total_steps 409600 \
         --checkpoint_every 0 ;;
+    imports)  # what each import costs on this host (python -X importtime), slowest last
+      $py -X importtime -c "import train.cli" 2> /tmp/importtime.txt
+      sort -t'|' -k2 -n /tmp/importtime.txt | tail -40 > "$out/imports.txt"
+      tail -12 "$out/imports.txt" ;;
+    overlap)  # JAX's backend started in a thread beside the imports, against after them
+      timeout 150 $py -m benchmarks.backend_overlap --repeats 3 --out "$out/backend-overlap.json" ;;
+    split)  # the chunk's compile against its two halves' (collect, learn) side by side
+      timeout 200 $py -m benchmarks.split_compile --env reacher2d --out "$out/split-compile.json" ;;
     putmodel)  # what mjx.put_model costs on the accelerator, and cheaper ways to the same model
       timeout 120 $py -m benchmarks.put_model | tee "$out/put-model.json" ;;
     *) echo "unknown part $part" >&2 ;;

@@ -724,6 +724,14 @@ class Trainer:
         return agent, losses
 
     def iteration(self, ls: LoopState, _=None) -> tuple[LoopState, dict]:
+        """One iteration: every env steps once (:meth:`collect`), then the learner's
+        gradient steps (:meth:`learn`)."""
+        ls, stats, k_upd = self.collect(ls)
+        return self.learn(ls, stats, k_upd)
+
+    def collect(self, ls: LoopState) -> tuple[LoopState, dict, jax.Array]:
+        """The acting half of :meth:`iteration`: exploration, one env step, the replay
+        insert. Returns the state (agent unchanged), the step's stats and the update key."""
         rng, k_act, k_upd = jax.random.split(ls.rng, 3)
         state = ls.env_state
         # Named scopes mark the phases in profiles (benchmarks/iteration_profile.py).
@@ -750,7 +758,15 @@ class Trainer:
         episode_return = ls.episode_return + nstate.reward
         stats = _episode_stats(nstate, done, truncated, episode_return)
         episode_return = episode_return * (1.0 - done)
+        ls = ls.replace(
+            env_state=nstate, buffer=buffer, noise=noise, episode_return=episode_return, rng=rng
+        )
+        return ls, stats, k_upd
 
+    def learn(self, ls: LoopState, stats: dict, k_upd: jax.Array) -> tuple[LoopState, dict]:
+        """The learning half of :meth:`iteration`: ``updates_per_step`` gradient steps once
+        the warm-up is over and the buffer holds a batch; the iteration count moves on."""
+        buffer = ls.buffer
         learn = (ls.iteration + 1 >= self.learner.warmup_steps) & (
             buffer.size >= self.learner.batch_size
         )
@@ -771,19 +787,7 @@ class Trainer:
         stats["loss/critic"] = jnp.mean(losses["loss/critic"]) if keys.shape[0] else jnp.zeros(())
         stats["loss/actor"] = jnp.mean(losses["loss/actor"]) if keys.shape[0] else jnp.zeros(())
         stats["learning"] = learn.astype(jnp.float32)
-        return (
-            LoopState(
-                agent=agent,
-                env_state=nstate,
-                buffer=buffer,
-                noise=noise,
-                episode_return=episode_return,
-                rng=rng,
-                iteration=ls.iteration + 1,
-                sweep=ls.sweep,
-            ),
-            stats,
-        )
+        return ls.replace(agent=agent, iteration=ls.iteration + 1), stats
 
     def chunk(self, ls: LoopState) -> tuple[LoopState, dict]:
         """``iterations_per_chunk`` iterations in one scan; stats summed (max for levels)."""
