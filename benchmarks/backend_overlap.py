@@ -58,7 +58,11 @@ def main(argv=None) -> None:
                 [sys.executable, "-c", CHILD, mode], capture_output=True, text=True, timeout=120
             )
             line = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""
-            rec = json.loads(line) if line.startswith("{") else {"mode": mode, "error": r.stderr[-400:]}
+            rec = (
+                json.loads(line)
+                if line.startswith("{")
+                else {"mode": mode, "error": r.stderr[-400:]}
+            )
             print(json.dumps(rec), flush=True)
             runs.append(rec)
     summary = {}
