@@ -173,7 +173,9 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
     overlap)  # JAX's backend started in a thread beside the imports, against after them
       timeout 150 $py -m benchmarks.backend_overlap --repeats 3 --out "$out/backend-overlap.json" ;;
     split)  # the chunk's compile against its two halves' (collect, learn) side by side
-      timeout 200 $py -m benchmarks.split_compile --env reacher2d --out "$out/split-compile.json" ;;
+      for mode in chunk halves; do
+        timeout 150 $py -m benchmarks.split_compile --mode $mode --env reacher2d --out "$out/split-compile.json"
+      done ;;
     putmodel)  # what mjx.put_model costs on the accelerator, and cheaper ways to the same model
       timeout 120 $py -m benchmarks.put_model | tee "$out/put-model.json" ;;
     *) echo "unknown part $part" >&2 ;;

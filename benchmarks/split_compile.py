@@ -4,21 +4,22 @@ The chunk (``Trainer.chunk``: a scan of whole iterations) is one XLA module, and
 is the cold start's critical path. An iteration is two halves: ``Trainer.collect`` (explore,
 one env step, the replay insert) and ``Trainer.learn`` (the gradient steps). Compiled as
 two programs they could compile side by side, each on its own thread, at the price of two
-dispatches per iteration from the host instead of one per chunk. This times, in one process
-with the compilation cache off (every program traced afresh):
+dispatches per iteration from the host instead of one per chunk.
 
-1. the two halves compiled in two threads at once (wall time until both are done);
-2. the chunk alone; then each half alone;
-3. per iteration: the chunk (one dispatch per ``iterations_per_chunk`` iterations) against
-   the halves dispatched one after another from the host.
-
-``python -m benchmarks.split_compile [nebjax train flags] --out FILE.json``.
+``python -m benchmarks.split_compile --mode chunk|halves [nebjax train flags] --out FILE``
+adds one row to ``FILE`` (JSON), from a process of its own with the compilation cache off
+(XLA's autotuner keeps what it measured for the rest of a process, so each mode needs a
+fresh one): ``chunk`` times the chunk's trace, lowering and compile; ``halves`` the two
+halves compiled in two threads at once (wall time until both are done, and each thread's
+own time). Both then time an iteration: the chunk (one dispatch per
+``iterations_per_chunk`` iterations), or the halves dispatched one after another.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -28,6 +29,7 @@ def main(argv=None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True)
+    p.add_argument("--mode", choices=("chunk", "halves"), required=True)
     p.add_argument("--recipe", default="auto")
     args, rest = p.parse_known_args(argv)
 
@@ -45,82 +47,66 @@ def main(argv=None) -> None:
     train, learner, tank, env, _ = resolve_train_flags(rest, None, form)
     tc, lc = build_configs(train, learner, tank, env)
     trainer = Trainer(tc, lc, tank=tank or None, env_overrides=env)
-    rec = {"flags": rest, "recipe": form, "device": jax.devices()[0].device_kind}
+    rec = {"mode": args.mode, "flags": rest, "recipe": form, "device": jax.devices()[0].device_kind}
     init_fn, init_args = trainer._init_program()
     init = init_fn.trace(*init_args)
     spec = trainer.state_spec(init.out_info)
     state = jax.block_until_ready(trainer.shard(init.lower().compile()(*init_args)))
-
-    def programs():  # fresh functions each time: nothing is answered from JAX's caches
-        collect = jax.jit(trainer.over_runs(lambda ls: trainer.collect(ls)), donate_argnums=0)
-        learn = jax.jit(
-            trainer.over_runs(lambda ls, st, k: trainer.learn(ls, st, k)), donate_argnums=0
-        )
-        return collect, learn
-
-    def lowered_halves():
-        collect, learn = programs()
-        t = time.perf_counter()
-        lo_c = collect.trace(spec).lower()
-        out = jax.eval_shape(trainer.over_runs(trainer.collect), spec)
-        lo_l = learn.trace(*out).lower()
-        return lo_c, lo_l, time.perf_counter() - t
 
     def timed_compile(lo, res, name):
         t = time.perf_counter()
         res[name] = lo.compile()
         res[name + "_s"] = round(time.perf_counter() - t, 3)
 
-    lo_c, lo_l, took = lowered_halves()
-    rec["halves_trace_lower_s"] = round(took, 3)
+    n = tc.iterations_per_chunk
     res: dict = {}
     t = time.perf_counter()
-    threads = [
-        threading.Thread(target=timed_compile, args=(lo_c, res, "collect")),
-        threading.Thread(target=timed_compile, args=(lo_l, res, "learn")),
-    ]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join()
-    rec["halves_side_by_side_s"] = round(time.perf_counter() - t, 3)
-    rec["side_by_side_each_s"] = {"collect": res["collect_s"], "learn": res["learn_s"]}
-    print(json.dumps(rec), flush=True)
-    collect_c, learn_c = res["collect"], res["learn"]
+    if args.mode == "chunk":
+        lo = jax.jit(trainer.over_runs(trainer.chunk), donate_argnums=0).trace(spec).lower()
+        rec["trace_lower_s"] = round(time.perf_counter() - t, 3)
+        timed_compile(lo, res, "chunk")
+        rec["compile_s"] = res["chunk_s"]
+        chunk_c = res["chunk"]
 
-    t = time.perf_counter()
-    chunk_lo = jax.jit(trainer.over_runs(lambda ls: trainer.chunk(ls)), donate_argnums=0)
-    chunk_lo = chunk_lo.trace(spec).lower()
-    rec["chunk_trace_lower_s"] = round(time.perf_counter() - t, 3)
-    one: dict = {}
-    timed_compile(chunk_lo, one, "chunk")
-    rec["chunk_compile_s"] = one["chunk_s"]
-    print(json.dumps(rec), flush=True)
-    lo_c2, lo_l2, _ = lowered_halves()
-    timed_compile(lo_c2, one, "collect")
-    timed_compile(lo_l2, one, "learn")
-    rec["alone_s"] = {"collect": one["collect_s"], "learn": one["learn_s"]}
-    print(json.dumps(rec), flush=True)
-
-    n = tc.iterations_per_chunk
-    chunk_c = one["chunk"]
-    timings = {}
-    for name in ("chunk", "halves", "chunk", "halves"):  # the second of each is timed
-        t = time.perf_counter()
-        if name == "chunk":
+        def hundred(state):
             state, stats = chunk_c(state)
-            jax.block_until_ready(stats)
-        else:
+            return state, stats
+    else:
+        collect = jax.jit(trainer.over_runs(trainer.collect), donate_argnums=0)
+        learn = jax.jit(trainer.over_runs(trainer.learn), donate_argnums=0)
+        lo_c = collect.trace(spec).lower()
+        lo_l = learn.trace(*jax.eval_shape(trainer.over_runs(trainer.collect), spec)).lower()
+        rec["trace_lower_s"] = round(time.perf_counter() - t, 3)
+        t = time.perf_counter()
+        threads = [
+            threading.Thread(target=timed_compile, args=(lo_c, res, "collect")),
+            threading.Thread(target=timed_compile, args=(lo_l, res, "learn")),
+        ]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        rec["compile_s"] = round(time.perf_counter() - t, 3)
+        rec["compile_each_s"] = {"collect": res["collect_s"], "learn": res["learn_s"]}
+        collect_c, learn_c = res["collect"], res["learn"]
+
+        def hundred(state):
             for _ in range(n):
                 state, stats, key = collect_c(state)
                 state, stats = learn_c(state, stats, key)
-            jax.block_until_ready(stats)
-        timings[name] = round(1e3 * (time.perf_counter() - t) / n, 3)
-    rec["ms_per_iteration"] = timings
+            return state, stats
+
+    print(json.dumps(rec), flush=True)
+    for _ in range(2):  # the second is timed
+        t = time.perf_counter()
+        state, stats = hundred(state)
+        jax.block_until_ready(stats)
+        rec["ms_per_iteration"] = round(1e3 * (time.perf_counter() - t) / n, 3)
     rec["iterations_per_chunk"] = n
     print(json.dumps(rec), flush=True)
+    rows = json.load(open(args.out))["rows"] if os.path.exists(args.out) else []
     with open(args.out, "w") as f:
-        json.dump(rec, f, indent=1)
+        json.dump({"rows": rows + [rec]}, f, indent=1)
 
 
 if __name__ == "__main__":
