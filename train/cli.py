@@ -9,9 +9,12 @@ into :class:`train.loop.TrainConfig`, ``--learner.X`` into :class:`train.ddpg.Le
 from __future__ import annotations
 
 # An entry point: the process is set up (MuJoCo's OpenGL backend, MJX's quiet import) before
-# the imports below bring MuJoCo in.
+# the imports below bring MuJoCo in; on an accelerator, `nebjax train` starts JAX's backend
+# beside those imports where nothing must come first (train.backend).
 from nebjax.entry import prepare_process
+from train.backend import start_backend_early
 
+start_backend_early()
 prepare_process()
 
 # isort: split

@@ -1,0 +1,74 @@
+"""JAX's backend started in a thread while ``nebjax train`` imports the rest of itself.
+
+On a GPU, starting JAX's backend (the CUDA plugin's libraries, the client, the device
+context) takes about 1.3 s, and most of it releases Python's lock: started beside the imports
+of MuJoCo, MJX and brax, the backend and the imports were ready 1.1 s sooner on an H100
+(``benchmarks.backend_overlap``, ``benchmarks/results/fast-h100/backend-overlap.json``).
+
+Only where nothing the command does later must come before the backend starts: the
+``train`` command on an accelerator, without ``--deterministic`` (an XLA flag that must be set
+first), ``--resume`` (the saved run may be deterministic), ``--cpu_cores`` or the CPU recipe
+(the core affinity must be set before JAX's threads exist), ``--help``, or a multi-host launch
+(``jax.distributed.initialize`` must come first). Everywhere else the backend starts when the
+trainer first needs it, as before.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+from collections.abc import Mapping, Sequence
+
+# Variables that make train.loop.maybe_initialize_distributed start a multi-host run.
+_DISTRIBUTED = ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE")
+# Flags whose handling must come before the backend starts (see the module's docstring).
+_BEFORE_BACKEND = ("--deterministic", "--resume", "--cpu_cores", "--help")
+_ENTRY_POINTS = ("nebjax", "cli.py")  # the console script; python -m train.cli / benchmarks.cli
+
+
+def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device: str) -> bool:
+    """Whether the process whose command line is ``argv`` (``sys.argv``) may start JAX's
+    backend before parsing its flags; ``device`` is
+    :func:`train.recipes.default_recipe_device`'s answer."""
+    if len(argv) < 2 or os.path.basename(argv[0]) not in _ENTRY_POINTS or argv[1] != "train":
+        return False
+    if device != "accelerator" or any(k in environ for k in _DISTRIBUTED):
+        return False
+    args = list(argv[2:])
+    for i, a in enumerate(args):
+        name = a.split("=", 1)[0]
+        if name == "-h":
+            return False
+        if not name.startswith("--") or len(name) < 3:
+            continue
+
+        # argparse takes an unambiguous prefix of a flag for the flag
+        if any(flag.startswith(name) for flag in _BEFORE_BACKEND):
+            return False
+        value = a.split("=", 1)[1] if "=" in a else (args[i + 1] if i + 1 < len(args) else "")
+        if "--recipe".startswith(name) and value not in ("auto", "accelerator", "thesis"):
+            return False
+    return True
+
+
+def _start() -> None:
+    try:
+        import jax
+
+        jax.device_put(0.0).block_until_ready()  # the client and the device's context
+    except Exception:  # the trainer meets (and reports) the same failure itself
+        pass
+
+
+def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread | None:
+    """Start JAX's backend in a daemon thread where :func:`early_backend_wanted`; the thread
+    (or None). JAX's own lock makes a later ``jax.devices()`` wait for it."""
+    from train.recipes import default_recipe_device
+
+    argv = sys.argv if argv is None else argv
+    if not early_backend_wanted(argv, os.environ, default_recipe_device()):
+        return None
+    thread = threading.Thread(target=_start, name="nebjax-backend", daemon=True)
+    thread.start()
+    return thread
