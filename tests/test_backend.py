@@ -2,6 +2,7 @@
 
 import pytest
 
+from train import backend
 from train.backend import early_backend_wanted, start_backend_early
 
 ACC = "accelerator"
@@ -57,8 +58,10 @@ def test_the_thread_is_a_daemon_that_ends_once_the_backend_answers(monkeypatch):
     import jax
 
     monkeypatch.setattr("train.recipes.default_recipe_device", lambda: ACC)
+    monkeypatch.setattr(backend, "EARLY", {})
     thread = start_backend_early(["nebjax", "train"])
     assert thread is not None and thread.daemon
     thread.join(60)
     assert not thread.is_alive()
     assert jax.devices()  # the backend the thread started (CPU here) answers
+    assert backend.EARLY["started"] <= backend.EARLY["ready"]

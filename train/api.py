@@ -597,6 +597,10 @@ def write_startup(run_dir, t_start, t_built, timing, t_chunk, first_row: float) 
             rec[f"{name}_compiled"] = done - t_start
     rec["first_chunk_started"] = t_chunk - t_start
     rec["first_row"] = first_row
+    from train.backend import EARLY  # the backend started beside the imports (nebjax train)
+
+    if "ready" in EARLY:
+        rec["backend_ready"] = EARLY["ready"] - t_start
     rec = {k: round(v, 3) for k, v in rec.items()}
     for name in ("init", "chunk", "eval"):  # exported now, or read back from the store
         if f"{name}_program" in timing:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 from collections.abc import Mapping, Sequence
 
 # Variables that make train.loop.maybe_initialize_distributed start a multi-host run.
@@ -25,6 +26,9 @@ _DISTRIBUTED = ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE
 # Flags whose handling must come before the backend starts (see the module's docstring).
 _BEFORE_BACKEND = ("--deterministic", "--resume", "--cpu_cores", "--help")
 _ENTRY_POINTS = ("nebjax", "cli.py")  # the console script; python -m train.cli / benchmarks.cli
+# Clock times (time.time()) of the early start, where there was one: "started", and "ready"
+# once the backend answered (startup.json's backend_ready).
+EARLY: dict[str, float] = {}
 
 
 def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device: str) -> bool:
@@ -57,6 +61,7 @@ def _start() -> None:
         import jax
 
         jax.device_put(0.0).block_until_ready()  # the client and the device's context
+        EARLY["ready"] = time.time()
     except Exception:  # the trainer meets (and reports) the same failure itself
         pass
 
@@ -70,5 +75,6 @@ def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread |
     if not early_backend_wanted(argv, os.environ, default_recipe_device()):
         return None
     thread = threading.Thread(target=_start, name="nebjax-backend", daemon=True)
+    EARLY["started"] = time.time()
     thread.start()
     return thread
