@@ -72,7 +72,10 @@ def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread |
     from train.recipes import default_recipe_device
 
     argv = sys.argv if argv is None else argv
-    if not early_backend_wanted(argv, os.environ, default_recipe_device()):
+    # The command line first: the plugin lookup is needed only for a train command.
+    if not early_backend_wanted(argv, os.environ, "accelerator"):
+        return None
+    if default_recipe_device() != "accelerator":
         return None
     thread = threading.Thread(target=_start, name="nebjax-backend", daemon=True)
     EARLY["started"] = time.time()

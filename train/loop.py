@@ -766,7 +766,7 @@ class Trainer:
     def learn(self, ls: LoopState, stats: dict, k_upd: jax.Array) -> tuple[LoopState, dict]:
         """The learning half of :meth:`iteration`: ``updates_per_step`` gradient steps once
         the warm-up is over and the buffer holds a batch; the iteration count moves on."""
-        buffer = ls.buffer
+        buffer, stats = ls.buffer, dict(stats)
         learn = (ls.iteration + 1 >= self.learner.warmup_steps) & (
             buffer.size >= self.learner.batch_size
         )
