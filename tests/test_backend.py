@@ -29,7 +29,7 @@ def test_a_plain_train_command_on_an_accelerator_starts_early(argv):
         ["/usr/bin/pytest", "train"],  # not the command line's process
         ["nebjax", "train", "--deterministic", "true"],
         ["nebjax", "train", "--deterministic=false"],  # any value: the flag is handled first
-        ["nebjax", "train", "--determ", "true"],  # an abbreviation argparse would take
+        ["nebjax", "train", "--determ", "true"],  # a prefix: refused later, not started now
         ["nebjax", "train", "--resume", "runs/a"],
         ["nebjax", "train", "--res", "runs/a"],
         ["nebjax", "train", "--cpu_cores", "all"],
@@ -37,6 +37,7 @@ def test_a_plain_train_command_on_an_accelerator_starts_early(argv):
         ["nebjax", "train", "--recipe=cpu"],
         ["nebjax", "train", "--help"],
         ["nebjax", "train", "-h"],
+        ["nebjax", "train", "-hh"],
     ],
 )
 def test_commands_that_must_act_before_the_backend_do_not(argv):
@@ -63,5 +64,25 @@ def test_the_thread_is_a_daemon_that_ends_once_the_backend_answers(monkeypatch):
     assert thread is not None and thread.daemon
     thread.join(60)
     assert not thread.is_alive()
-    assert jax.devices()  # the backend the thread started (CPU here) answers
+    assert jax.devices()[0].platform == "cpu"
     assert backend.EARLY["started"] <= backend.EARLY["ready"]
+
+
+def test_startup_json_records_when_the_early_backend_was_ready(monkeypatch, tmp_path):
+    from train.api import write_startup
+
+    monkeypatch.setattr(backend, "EARLY", {})
+    rec = write_startup(str(tmp_path), 100.0, 103.0, {}, 104.0, 5.0)
+    assert "backend_ready" not in rec
+    monkeypatch.setattr(backend, "EARLY", {"started": 100.5, "ready": 101.25})
+    rec = write_startup(str(tmp_path), 100.0, 103.0, {}, 104.0, 5.0)
+    assert rec["backend_ready"] == 1.25
+
+
+def test_the_command_line_starts_it_before_its_heavy_imports():
+    import inspect
+
+    import train.cli
+
+    source = inspect.getsource(train.cli)
+    assert source.index("start_backend_early()") < source.index("prepare_process()\n")

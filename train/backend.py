@@ -15,6 +15,7 @@ trainer first needs it, as before.
 
 from __future__ import annotations
 
+import atexit
 import os
 import sys
 import threading
@@ -42,8 +43,8 @@ def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device
     args = list(argv[2:])
     for i, a in enumerate(args):
         name = a.split("=", 1)[0]
-        if name == "-h":
-            return False
+        if name.startswith("-") and not name.startswith("--") and "h" in name:
+            return False  # -h, or -h among other short flags
         if not name.startswith("--") or len(name) < 3:
             continue
 
@@ -80,4 +81,7 @@ def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread |
     thread = threading.Thread(target=_start, name="nebjax-backend", daemon=True)
     EARLY["started"] = time.time()
     thread.start()
+    # A flag error may end the process while the thread is still inside the backend's
+    # start-up: the exit waits for it (at most 30 s) rather than finalise under it.
+    atexit.register(thread.join, 30)
     return thread
