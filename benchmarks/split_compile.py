@@ -66,11 +66,7 @@ def main(argv=None) -> None:
         rec["trace_lower_s"] = round(time.perf_counter() - t, 3)
         timed_compile(lo, res, "chunk")
         rec["compile_s"] = res["chunk_s"]
-        chunk_c = res["chunk"]
-
-        def hundred(state):
-            state, stats = chunk_c(state)
-            return state, stats
+        hundred = res["chunk"]  # iterations_per_chunk iterations in one dispatch
     else:
         collect = jax.jit(trainer.over_runs(trainer.collect), donate_argnums=0)
         learn = jax.jit(trainer.over_runs(trainer.learn), donate_argnums=0)

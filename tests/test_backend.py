@@ -58,7 +58,7 @@ def test_a_cpu_process_starts_no_thread(monkeypatch):
 def test_the_thread_is_a_daemon_that_ends_once_the_backend_answers(monkeypatch):
     import jax
 
-    monkeypatch.setattr("train.recipes.default_recipe_device", lambda: ACC)
+    monkeypatch.setattr(backend, "default_recipe_device", lambda: ACC)
     monkeypatch.setattr(backend, "EARLY", {})
     thread = start_backend_early(["nebjax", "train"])
     assert thread is not None and thread.daemon

@@ -22,8 +22,12 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 
+from train.recipes import RECIPE_FORMS, default_recipe_device
+
 # Variables that make train.loop.maybe_initialize_distributed start a multi-host run.
-_DISTRIBUTED = ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE")
+DISTRIBUTED_VARIABLES = ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE")
+# --recipe values that run the accelerator's forms (the CPU form sets the core affinity).
+_ACCELERATOR_RECIPES = ("auto", *(f for f in RECIPE_FORMS if f != "cpu"))
 # Flags whose handling must come before the backend starts (see the module's docstring).
 _BEFORE_BACKEND = ("--deterministic", "--resume", "--cpu_cores", "--help")
 _ENTRY_POINTS = ("nebjax", "cli.py")  # the console script; python -m train.cli / benchmarks.cli
@@ -38,7 +42,7 @@ def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device
     :func:`train.recipes.default_recipe_device`'s answer."""
     if len(argv) < 2 or os.path.basename(argv[0]) not in _ENTRY_POINTS or argv[1] != "train":
         return False
-    if device != "accelerator" or any(k in environ for k in _DISTRIBUTED):
+    if device != "accelerator" or any(k in environ for k in DISTRIBUTED_VARIABLES):
         return False
     args = list(argv[2:])
     for i, a in enumerate(args):
@@ -52,7 +56,7 @@ def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device
         if any(flag.startswith(name) for flag in _BEFORE_BACKEND):
             return False
         value = a.split("=", 1)[1] if "=" in a else (args[i + 1] if i + 1 < len(args) else "")
-        if "--recipe".startswith(name) and value not in ("auto", "accelerator", "thesis"):
+        if "--recipe".startswith(name) and value not in _ACCELERATOR_RECIPES:
             return False
     return True
 
@@ -70,8 +74,6 @@ def _start() -> None:
 def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread | None:
     """Start JAX's backend in a daemon thread where :func:`early_backend_wanted`; the thread
     (or None). JAX's own lock makes a later ``jax.devices()`` wait for it."""
-    from train.recipes import default_recipe_device
-
     argv = sys.argv if argv is None else argv
     # The command line first: the plugin lookup is needed only for a train command.
     if not early_backend_wanted(argv, os.environ, "accelerator"):

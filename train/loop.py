@@ -33,6 +33,7 @@ from nebjax.fields import traced_fields
 from nebjax.tank import TankConfig
 from nebjax.wrapper import AutoResetWrapper, with_tank
 from train import programs as programs_mod
+from train.backend import DISTRIBUTED_VARIABLES
 from train.ddpg import DDPG, TRACEABLE, AgentState, LearnerConfig
 from train.replay import (
     ReplayBuffer,
@@ -861,8 +862,7 @@ def maybe_initialize_distributed() -> bool:
     Recognised: ``JAX_COORDINATOR_ADDRESS`` (with ``JAX_NUM_PROCESSES`` and
     ``JAX_PROCESS_ID``), or a SLURM/Open MPI environment, which JAX detects by itself.
     """
-    keys = ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE")
-    if not any(k in os.environ for k in keys):
+    if not any(k in os.environ for k in DISTRIBUTED_VARIABLES):
         return False
     if "JAX_COORDINATOR_ADDRESS" in os.environ:
         jax.distributed.initialize(
