@@ -74,7 +74,9 @@ def rk4_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
         )
         return carry, None
 
-    zeros = lambda x: jnp.zeros_like(x)
+    # Zeros shaped (and under vmap batched) as ``x``: a carry that starts unbatched and comes
+    # out batched makes ``scan``'s batching rule trace its body, the forward pass, twice.
+    zeros = lambda x: jnp.where(False, x, 0)
     init = (
         zeros(d0.qvel),
         zeros(d0.qacc),
