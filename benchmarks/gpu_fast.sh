@@ -11,7 +11,9 @@
 # warm, benchmarks/warm_start.py),
 # putmodel (mjx.put_model's cost, benchmarks/put_model.py), imports (python -X importtime),
 # overlap (the backend started beside the imports, benchmarks/backend_overlap.py), split
-# (the chunk's compile against its halves', benchmarks/split_compile.py). SEEDS8_FLAGS adds
+# (the chunk's compile against its halves', benchmarks/split_compile.py), cachewrite (the
+# chunk's executable written into the compilation cache, benchmarks/cache_write.py), variants
+# (cold starts with the cache off, on without executable writes, and on). SEEDS8_FLAGS adds
 # flags to seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
 # its summary.
 set -uo pipefail
@@ -175,6 +177,24 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
     split)  # the chunk's compile against its two halves' (collect, learn) side by side
       for mode in chunk halves; do
         timeout 150 $py -m benchmarks.split_compile --mode $mode --env reacher2d --out "$out/split-compile.json"
+      done ;;
+    cachewrite)  # what writing the chunk's executable into the compilation cache costs, with
+      # zlib (JAX's fallback) and zstd (benchmarks/cache_write.py)
+      timeout 150 $py -m benchmarks.cache_write --env reacher2d --out "$out/cache-write.json" ;;
+    variants)  # the default command, short, cold: cache off, on without executable writes, on
+      for v in ${VARIANTS:-off nowrite on off nowrite on}; do
+        rm -rf /tmp/cache-v /tmp/run-v; mkdir -p /tmp/cache-v
+        case $v in
+          off) flags="--compile_cache off"; min="" ;;
+          nowrite) flags="--compile_cache /tmp/cache-v"; min=1000 ;;
+          *) flags="--compile_cache /tmp/cache-v"; min="" ;;
+        esac
+        # shellcheck disable=SC2086
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${min:-1} timeout 90 $py -m train.cli train \
+          --env reacher2d --total_steps 204800 --checkpoint_every 0 --quiet --out /tmp/run-v \
+          $flags > /tmp/run-v.log 2>&1
+        $py -c "import json,sys; d=json.load(open('/tmp/run-v/startup.json')); d['variant']=sys.argv[1]; print(json.dumps(d))" \
+          "$v" | tee -a "$out/compile-variants.jsonl"
       done ;;
     putmodel)  # what mjx.put_model costs on the accelerator, and cheaper ways to the same model
       timeout 120 $py -m benchmarks.put_model | tee "$out/put-model.json" ;;

@@ -25,14 +25,10 @@ import threading
 import time
 
 
-def main(argv=None) -> None:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True)
-    p.add_argument("--mode", choices=("chunk", "halves"), required=True)
-    p.add_argument("--recipe", default="auto")
-    args, rest = p.parse_known_args(argv)
-
+def chunk_setup(flags: list, recipe: str = "auto", state: bool = True):
+    """The trainer of ``nebjax train FLAGS`` (``recipe``: auto or a recipe's name) with JAX's
+    compilation cache off: ``(trainer, recipe, state shapes, state)``, the state initialised
+    where ``state``, else None."""
     from nebjax.entry import prepare_process
 
     prepare_process()
@@ -43,15 +39,33 @@ def main(argv=None) -> None:
     from train.recipes import default_recipe_device
 
     jax.config.update("jax_enable_compilation_cache", False)
-    form = default_recipe_device() if args.recipe == "auto" else args.recipe
-    train, learner, tank, env, _ = resolve_train_flags(rest, None, form)
+    form = default_recipe_device() if recipe == "auto" else recipe
+    train, learner, tank, env, _ = resolve_train_flags(flags, None, form)
     tc, lc = build_configs(train, learner, tank, env)
     trainer = Trainer(tc, lc, tank=tank or None, env_overrides=env)
-    rec = {"mode": args.mode, "flags": rest, "recipe": form, "device": jax.devices()[0].device_kind}
     init_fn, init_args = trainer._init_program()
     init = init_fn.trace(*init_args)
     spec = trainer.state_spec(init.out_info)
-    state = jax.block_until_ready(trainer.shard(init.lower().compile()(*init_args)))
+    if not state:
+        return trainer, form, spec, None
+    return trainer, form, spec, jax.block_until_ready(
+        trainer.shard(init.lower().compile()(*init_args))
+    )
+
+
+def main(argv=None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--mode", choices=("chunk", "halves"), required=True)
+    p.add_argument("--recipe", default="auto")
+    args, rest = p.parse_known_args(argv)
+
+    trainer, form, spec, state = chunk_setup(rest, args.recipe)
+    import jax
+
+    tc = trainer.config
+    rec = {"mode": args.mode, "flags": rest, "recipe": form, "device": jax.devices()[0].device_kind}
 
     def timed_compile(lo, res, name):
         t = time.perf_counter()
