@@ -13,7 +13,8 @@
 # overlap (the backend started beside the imports, benchmarks/backend_overlap.py), split
 # (the chunk's compile against its halves', benchmarks/split_compile.py), cachewrite (the
 # chunk's executable written into the compilation cache, benchmarks/cache_write.py), variants
-# (cold starts with the cache off, on without executable writes, and on). SEEDS8_FLAGS adds
+# (cold starts with the cache off, on without executable writes, and on; VARIANTS also takes
+# llvmpar and xlacaches). SEEDS8_FLAGS adds
 # flags to seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
 # its summary.
 set -uo pipefail
@@ -111,11 +112,18 @@ PY
         XLA_FLAGS="$flags" timeout 100 $py -m benchmarks.startup --env reacher2d \
           --label="$flags" --out "$out/startup.json"
       done ;;
-    tasks)
-      timeout 100 $py -m benchmarks.physics --env arm1d_push --no_parity --num_envs 1024 \
-        --repeats 2 --out "$out/physics.json"
-      timeout 80 $py -m benchmarks.physics --env halfcheetah --no_parity --num_envs 1024 \
-        --repeats 2 --out "$out/physics.json" ;;
+    tasks)  # arm1d_push's and halfcheetah's settings within their budgets on the 2-core CPU
+      # (benchmarks/results/physics-cpu-2core/), each in its own process so that each row lands
+      for setting in default "iterations=8,ls_iterations=8,tolerance=1e-4" \
+          "iterations=8,ls_iterations=8,disable=warmstart"; do
+        timeout 60 $py -m benchmarks.physics --env arm1d_push --no_parity --num_envs 1024 \
+          --repeats 2 --grid "$setting" --out "$out/physics.json"
+      done
+      for setting in default "iterations=4,ls_iterations=4" "iterations=4,ls_iterations=2" \
+          "iterations=4,ls_iterations=4,disable=warmstart" "iterations=6,ls_iterations=8"; do
+        timeout 45 $py -m benchmarks.physics --env halfcheetah --no_parity --num_envs 1024,4096 \
+          --repeats 2 --grid "$setting" --out "$out/physics.json"
+      done ;;
     physics2)  # the presets with the one-forward RK4 (envs.base.rk4_step)
       timeout 120 $py -m benchmarks.physics --env reacher2d --no_parity --num_envs 1024,4096 \
         --repeats 2 --grid default fast mjcf "iterations=6,ls_iterations=4" \
@@ -181,15 +189,22 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
     cachewrite)  # what writing the chunk's executable into the compilation cache costs, with
       # zlib (JAX's fallback) and zstd (benchmarks/cache_write.py)
       timeout 150 $py -m benchmarks.cache_write --env reacher2d --out "$out/cache-write.json" ;;
-    variants)  # the default command, short, cold: cache off, on without executable writes, on
+    variants)  # the default command, short, cold: cache off, on without executable writes, on;
+      # llvmpar: on, with XLA's LLVM module split across threads; xlacaches: on, with JAX's
+      # XLA caches all enabled (the kernel cache, which turns that split on too)
       for v in ${VARIANTS:-off nowrite on off nowrite on}; do
         rm -rf /tmp/cache-v /tmp/run-v; mkdir -p /tmp/cache-v
+        xla=""; caches=xla_gpu_per_fusion_autotune_cache_dir
         case $v in
           off) flags="--compile_cache off"; min="" ;;
           nowrite) flags="--compile_cache /tmp/cache-v"; min=1000 ;;
+          llvmpar) flags="--compile_cache /tmp/cache-v"; min=""
+            xla="--xla_gpu_enable_llvm_module_compilation_parallelism=true" ;;
+          xlacaches) flags="--compile_cache /tmp/cache-v"; min=""; caches=all ;;
           *) flags="--compile_cache /tmp/cache-v"; min="" ;;
         esac
         # shellcheck disable=SC2086
+        XLA_FLAGS="$xla" JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=$caches \
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${min:-1} timeout 90 $py -m train.cli train \
           --env reacher2d --total_steps 204800 --checkpoint_every 0 --quiet --out /tmp/run-v \
           $flags > /tmp/run-v.log 2>&1

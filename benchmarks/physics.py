@@ -55,6 +55,11 @@ GRIDS = {
         "iterations=4,ls_iterations=4",
         "iterations=2,ls_iterations=4",
         "iterations=8,ls_iterations=8,tolerance=1e-4",
+        "iterations=8,ls_iterations=4",
+        "iterations=8,ls_iterations=8,solver=cg",
+        "iterations=8,ls_iterations=8,jacobian=dense",
+        "iterations=8,ls_iterations=8,jacobian=sparse",
+        "iterations=8,ls_iterations=8,disable=warmstart",
         "integrator=euler,iterations=8,ls_iterations=8",
     ],
     "halfcheetah": [
@@ -64,6 +69,14 @@ GRIDS = {
         "iterations=1,ls_iterations=4",
         "iterations=4,ls_iterations=4",
         "iterations=8,ls_iterations=8",
+        "iterations=6,ls_iterations=8",
+        "iterations=8,ls_iterations=16",
+        "iterations=16,ls_iterations=16",
+        "iterations=4,ls_iterations=8,tolerance=1e-6",
+        "iterations=4,ls_iterations=8,solver=cg",
+        "iterations=4,ls_iterations=8,jacobian=dense",
+        "iterations=4,ls_iterations=8,jacobian=sparse",
+        "iterations=4,ls_iterations=8,disable=warmstart",
         "integrator=implicitfast",
     ],
 }
@@ -180,6 +193,9 @@ def main(argv=None) -> None:
     p.add_argument("--episodes", type=int, default=16)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--no_parity", action="store_true", help="speed only")
+    p.add_argument(
+        "--seed", type=int, default=0, help="the parity episodes' draw (starts and actions)"
+    )
     p.add_argument("--label", default="", help="a name for this process's XLA settings")
     p.add_argument("--out", required=True, help="JSON file the rows are appended to")
     args = p.parse_args(argv)
@@ -214,7 +230,8 @@ def main(argv=None) -> None:
 
         row = {**common, "setting": physics, "options": describe(_task(args.env, physics).mj_model)}
         if not args.no_parity:
-            row["parity"] = parity(args.env, physics, args.episodes, args.steps)
+            row["parity"] = parity(args.env, physics, args.episodes, args.steps, args.seed)
+            row["parity"]["seed"] = args.seed
         row["speed"] = [speed(args.env, physics, n, args.steps, args.repeats) for n in counts]
         rows.append(row)
         par = row.get("parity", {})
