@@ -213,3 +213,26 @@ def test_result_files_name_their_device():
     for path, r in report.load_results(folder):
         assert os.path.basename(path) == f"{r['slug']}.json"
         assert r["device"] and r["versions"]["jax"]
+
+
+def test_program_ops_counts_loop_bodies_once_by_source():
+    """``benchmarks.program_ops.count``: a scan's body is counted (not the scan itself), and
+    equations are attributed to the project's function that wrote them."""
+    import jax
+    import jax.numpy as jnp
+
+    from benchmarks.program_ops import count
+
+    def body(c, x):
+        return c * 2.0 + jnp.sin(x), None  # mul, sin, add
+
+    def program(c, xs):
+        return jax.lax.scan(body, c, xs)[0] - 1.0  # sub
+
+    closed = jax.make_jaxpr(program)(jnp.ones(()), jnp.ones(3))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    by_source, _ = count(closed, root)
+    here = "tests/test_bench.py:test_program_ops_counts_loop_bodies_once_by_source.<locals>"
+    assert by_source[f"{here}.body"] == 3
+    assert by_source[f"{here}.program"] == 1
+    assert sum(by_source.values()) == 4
