@@ -179,8 +179,11 @@ def parity(env_name: str, physics: str, episodes: int = 16, steps: int = 50, see
         "max_hinge_error": float(np.max(hinge)),
         "max_qpos_error": float(np.max(error)),
         "hinge_error_at_10": float(np.max(hinge[:, : min(10, steps)])),
-        # The largest hinge error within the first n steps, n = 1..steps.
-        "hinge_error_within": np.maximum.accumulate(np.max(hinge, axis=(0, 2))).tolist(),
+        # The largest hinge error within the first n steps, n = 1..steps (3 significant
+        # figures: a curve, not a figure to quote).
+        "hinge_error_within": [
+            float(f"{x:.3g}") for x in np.maximum.accumulate(np.max(hinge, axis=(0, 2)))
+        ],
     }
 
 
