@@ -33,6 +33,11 @@ example on a smaller budget (``--total_steps 50000 --buffer 5000 --eval_every 50
 
 ``--resume`` keeps the settings already in ``--out``'s ``early_stopping.json`` (written with
 the same flags) and runs only the others, so the study can be run in several sittings.
+``--max_seconds S`` stops a setting's training after ``S`` seconds, at the end of a chunk,
+and keeps its state (a checkpoint, its snapshots and log so far) in ``--progress`` (default
+``OUT/progress``); the process then exits with status 3 (:data:`UNFINISHED`), and the same
+command with ``--resume`` continues the training from there, to the result an uninterrupted
+run gives.
 The settings are independent programs, so they can also run side by side, one process per
 setting (``--only tank --out OUT/tank``, ...), and be joined afterwards without training
 anything: ``--merge OUT/tank,OUT/no_tank --out OUT`` (same flags as the parts).
@@ -51,6 +56,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import time
 
@@ -93,36 +99,92 @@ def trainer_for(setting: str, args, num_envs: int):
     return Trainer(config, learner, tank=tank or None, env_overrides=env)
 
 
-def train_setting(setting: str, args, num_envs: int, key: str) -> dict:
-    """Train one setting's runs (``key`` names them in the progress lines); return the actor
-    snapshots and the training log."""
-    import jax
+UNFINISHED = 3  # the exit status of a study that stopped a training at --max_seconds
 
+
+def _progress_record(folder: str) -> dict | None:
+    import json
+
+    path = os.path.join(folder, "progress.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def train_setting(
+    setting: str,
+    args,
+    num_envs: int,
+    key: str,
+    progress: str = "",
+    max_seconds: float = 0.0,
+) -> dict | None:
+    """Train one setting's runs (``key`` names them in the progress lines); return the actor
+    snapshots and the training log. With ``progress`` (a folder), a training stopped there
+    before continues from its last chunk; with ``max_seconds`` too, a training still short
+    of its total after that many seconds is saved there and None returned."""
+    import jax
+    from flax import serialization
+
+    from train import checkpoint
     from train.loop import host_stats
+    from train.params import read_params, write_params
 
     trainer = trainer_for(setting, args, num_envs)
     t0 = time.time()
     ls = trainer.init_runs()
     chunk = trainer.chunk_fn()
-    snapshots = [jax.device_get(ls.agent.actor)]
-    log = []
-    for i in range(trainer.config.num_chunks):
+    kept = _progress_record(progress) if progress else None
+    if kept:
+        done, ls = checkpoint.restore(progress, ls, kept["chunks"])
+        like = jax.device_get(ls.agent.actor)
+        saved = read_params(os.path.join(progress, kept["snapshots"]))
+        snapshots = [serialization.from_state_dict(like, saved[k]) for k in sorted(saved)]
+        log, before = kept["log"], kept["train_seconds"]
+        print(f"  {key}: continued from chunk {done} ({progress})", flush=True)
+    else:
+        done, before = 0, 0.0
+        snapshots, log = [jax.device_get(ls.agent.actor)], []
+    for i in range(done, trainer.config.num_chunks):
         ls, stats = chunk(ls)
         snapshots.append(jax.device_get(ls.agent.actor))
         row = host_stats(stats)
         row["step"] = (i + 1) * trainer.config.log_every
-        row["wall_time"] = time.time() - t0
+        row["wall_time"] = before + time.time() - t0
         log.append(row)
         print(
             f"  {key} step {row['step']}: return {np.mean(row['return']):.1f}, "
             f"depleted {np.mean(row['depleted_fraction']):.2f}, {row['wall_time']:.0f} s",
             flush=True,
         )
+        last = i + 1 == trainer.config.num_chunks
+        if progress and max_seconds and not last and time.time() - t0 >= max_seconds:
+            # Each file written whole before progress.json names it: a stop at any point
+            # leaves the previous progress readable (Orbax keeps the last two checkpoints).
+            os.makedirs(progress, exist_ok=True)
+            checkpoint.save(progress, i + 1, ls)
+            name = f"snapshots-{i + 1}.msgpack"
+            write_params(
+                os.path.join(progress, name), {f"{j:04d}": x for j, x in enumerate(snapshots)}
+            )
+            record = {
+                "config": {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG},
+                "chunks": i + 1,
+                "snapshots": name,
+                "log": log,
+                "train_seconds": before + time.time() - t0,
+            }
+            write_json(os.path.join(progress, "progress.json"), record)
+            if kept and kept["snapshots"] != name:
+                os.remove(os.path.join(progress, kept["snapshots"]))
+            print(f"  {key}: stopped at --max_seconds, step {row['step']}", flush=True)
+            return None
     return {
         "trainer": trainer,
         "snapshots": snapshots,
         "log": log,
-        "train_seconds": time.time() - t0,
+        "train_seconds": before + time.time() - t0,
     }
 
 
@@ -250,12 +312,28 @@ def resumed(
 
 # Flags that say how the study runs, not what it measures: parts written with different
 # values of these are still one study.
-_NOT_CONFIG = ("out", "only", "resume", "merge", "side_by_side", "parts", "part_seconds")
+_NOT_CONFIG = (
+    "out",
+    "only",
+    "resume",
+    "merge",
+    "side_by_side",
+    "parts",
+    "part_seconds",
+    "max_seconds",
+    "progress",
+)
 
 
-def part_command(config: dict, setting: str, out: str) -> list[str]:
-    """The command of one ``--side_by_side`` part: this study's flags, one setting."""
+def _progress_root(args) -> str:
+    return args.progress or os.path.join(args.out, "progress")
+
+
+def part_command(config: dict, setting: str, out: str, extra: tuple = ()) -> list[str]:
+    """The command of one ``--side_by_side`` part: this study's flags, one setting, and
+    ``extra`` (how it runs: ``--resume``, ``--max_seconds``)."""
     cmd = [sys.executable, "-m", "benchmarks.early_stopping", "--only", setting, "--out", out]
+    cmd += list(extra)
     for key, value in config.items():
         if isinstance(value, bool):
             cmd += [f"--{key}"] if value else []
@@ -273,12 +351,18 @@ def _spawn(cmd: list[str], log, env: dict):
 
 
 def side_by_side(
-    config: dict, names: list[str], parts: str, seconds: float = 0.0, env: dict | None = None
-) -> list[str]:
+    config: dict,
+    names: list[str],
+    parts: str,
+    seconds: float = 0.0,
+    env: dict | None = None,
+    extra: tuple = (),
+) -> tuple[list[str], list[str]]:
     """Run each setting of ``names`` as its own process, all at once, into ``parts/<name>``
-    (log: ``parts/<name>/output.txt``), in ``env`` (default: this process's environment);
-    stop a part still running after ``seconds`` (0: never). Each process may take an equal
-    share of a GPU's memory. Returns the part folders."""
+    (log: ``parts/<name>/output.txt``), in ``env`` (default: this process's environment),
+    with ``extra`` flags; stop a part still running after ``seconds`` (0: never). Each
+    process may take an equal share of a GPU's memory. Returns the part folders and the
+    settings whose part stopped at ``--max_seconds`` (exit status :data:`UNFINISHED`)."""
     env = dict(os.environ if env is None else env)
     env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.3, 0.9 / len(names)):.2f}")
     running = {}
@@ -286,7 +370,7 @@ def side_by_side(
         folder = os.path.join(parts, name)
         os.makedirs(folder, exist_ok=True)
         log = open(os.path.join(folder, "output.txt"), "w")
-        running[name] = (_spawn(part_command(config, name, folder), log, env), log)
+        running[name] = (_spawn(part_command(config, name, folder, extra), log, env), log)
     t0 = report = time.time()
     while any(proc.poll() is None for proc, _ in running.values()):
         if seconds and time.time() - t0 > seconds:
@@ -299,14 +383,17 @@ def side_by_side(
         if time.time() - report >= 30:
             report = time.time()
             print(f"  {report - t0:.0f} s: " + _progress(parts, names), flush=True)
+    unfinished = []
     for name, (proc, log) in running.items():
         proc.wait()
         log.close()
         print(f"  {name}: exit {proc.returncode}", flush=True)
-        if proc.returncode:
+        if proc.returncode == UNFINISHED:
+            unfinished.append(name)
+        elif proc.returncode:
             with open(os.path.join(parts, name, "output.txt")) as f:
                 print("".join(f.readlines()[-5:]), end="", flush=True)
-    return [os.path.join(parts, name) for name in names]
+    return [os.path.join(parts, name) for name in names], unfinished
 
 
 def _progress(parts: str, names: list[str]) -> str:
@@ -397,6 +484,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--parts", default="", help="--side_by_side's part folders (OUT/parts)")
     p.add_argument(
+        "--max_seconds",
+        type=float,
+        default=0.0,
+        help="stop each setting's training after this many seconds, its state kept in "
+        "--progress; exit status 3, and --resume continues it (0: no limit)",
+    )
+    p.add_argument("--progress", default="", help="where stopped trainings are kept (OUT/progress)")
+    p.add_argument(
         "--part_seconds", type=float, default=0.0, help="stop each part after this (0: never)"
     )
     return p
@@ -409,6 +504,8 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[s
         p.error("--merge and --side_by_side exclude each other")
     if args.part_seconds < 0:
         p.error(f"--part_seconds must be >= 0, got {args.part_seconds}")
+    if args.max_seconds < 0:
+        p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
     counts = _counts(p, args.num_envs)
     for name in ("total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
         if getattr(args, name) < 1:
@@ -423,9 +520,13 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[s
     return names, counts
 
 
-def _setting_record(name, args, n, key, device) -> dict:
-    """Train one setting (its seeds in one program) and evaluate its snapshots."""
-    trained = train_setting(name, args, n, key)
+def _setting_record(name, args, n, key, device) -> dict | None:
+    """Train one setting (its seeds in one program) and evaluate its snapshots; None where
+    its training stopped at ``--max_seconds`` (its progress kept, :func:`train_setting`)."""
+    progress = os.path.join(_progress_root(args), key)
+    trained = train_setting(name, args, n, key, progress=progress, max_seconds=args.max_seconds)
+    if trained is None:
+        return None
     t_eval = time.time()
     ev = evaluate_snapshots(trained["trainer"], trained["snapshots"], args.seed + 1000)
     steps = [i * args.eval_every for i in range(len(trained["snapshots"]))]
@@ -462,9 +563,17 @@ def main(argv=None) -> int:
             trainer_for(name, args, n)
     if args.side_by_side:
         parts = args.parts or os.path.join(args.out, "parts")
-        dirs = side_by_side(config, names, parts, args.part_seconds, part_env)
-        return merge(p, dirs, path, config, counts)
+        extra = ["--resume"] if args.resume else []
+        extra += ["--max_seconds", f"{args.max_seconds:g}"] if args.max_seconds else []
+        dirs, unfinished = side_by_side(config, names, parts, args.part_seconds, part_env, extra)
+        done = [d for d in dirs if os.path.exists(os.path.join(d, "early_stopping.json"))]
+        if unfinished and not done:
+            print(f"unfinished: {', '.join(unfinished)}; --resume continues them", flush=True)
+            return UNFINISHED
+        rc = merge(p, dirs, path, config, counts)
+        return UNFINISHED if unfinished else rc
     kept = resumed(p, path, config) if args.resume else None
+    _check_progress(p, args, config, names, counts)
     os.makedirs(args.out, exist_ok=True)
     t_start = time.time()
     device = device_info()
@@ -475,6 +584,7 @@ def main(argv=None) -> int:
         "settings": {},
     }
     before = doc.get("wall_seconds", 0.0)  # the earlier sittings' time
+    unfinished = []
     for n in counts:
         for name in names:
             key = setting_key(name, n, counts)
@@ -482,7 +592,12 @@ def main(argv=None) -> int:
                 print(f"== {key}: kept from {path}", flush=True)
                 continue
             print(f"== {key} ({n} envs per run)", flush=True)
-            doc["settings"][key] = _setting_record(name, args, n, key, device)
+            record = _setting_record(name, args, n, key, device)
+            if record is None:
+                unfinished.append(key)
+                continue
+            doc["settings"][key] = record
+            shutil.rmtree(os.path.join(_progress_root(args), key), ignore_errors=True)
             final = doc["settings"][key]["summary"]["forward_distance"][-1]
             print(f"  {key}: final forward distance {final['mean']:.2f} m", flush=True)
             doc["wall_seconds"] = before + time.time() - t_start
@@ -490,8 +605,32 @@ def main(argv=None) -> int:
             compare(doc, counts)
             write_json(path, doc)
             plot(doc, os.path.join(args.out, "fig6.2.png"))
+    if unfinished:
+        print(f"unfinished: {', '.join(unfinished)}; --resume continues them", flush=True)
+        return UNFINISHED
     print(f"wall-clock {doc.get('wall_seconds', 0.0):.0f} s; {path}")
     return 0
+
+
+def _check_progress(p, args, config: dict, names: list[str], counts: list[int]) -> None:
+    """Stopped trainings in ``--progress``: continued with ``--resume`` if written with these
+    flags (an error naming the flags otherwise), discarded without it. Before anything
+    compiles."""
+    root = _progress_root(args)
+    for n in counts:
+        for name in names:
+            folder = os.path.join(root, setting_key(name, n, counts))
+            kept = _progress_record(folder)
+            if kept is None:
+                continue
+            if not args.resume:
+                shutil.rmtree(folder)
+                continue
+            old = kept.get("config", {})
+            differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
+            if differ:
+                was = ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
+                p.error(f"--resume: {folder} was stopped with other flags: {was}")
 
 
 if __name__ == "__main__":

@@ -25,10 +25,10 @@ over seeds, and a verdict: "reproduced" only where the 95% interval of the thesi
 shrinks every budget to a few hundred steps (the CPU test of every item's code path; its
 numbers mean nothing).
 
-Every training (``fig4.6-4.7``, ``fig4.10``, ``table5.2``) is resumable: ``--max_seconds S``
-stops each one after ``S`` seconds and leaves its item unfinished (no ``result.json``; the
-report says so), and the same command run again continues the run from its last
-checkpoint in ``--work``, so an item longer than one sitting takes several. A run that
+Every training (``fig4.6-4.7``, ``fig4.10``, ``table5.2``, ``fig6.2``) is resumable:
+``--max_seconds S`` stops each one after ``S`` seconds and leaves its item unfinished (no
+``result.json``; the report says so), and the same command run again continues the run from
+its last checkpoint in ``--work``, so an item longer than one sitting takes several. A run that
 finished before is not trained again, except by ``--force`` on an item with a result.
 ``table5.2`` keeps every run's actor in its report folder once its training has finished
 (``table5.2/policies.msgpack``), so where the machine with the checkpoint is gone before
@@ -114,7 +114,7 @@ BUDGETS = {
         + ["32", "--eval_every", "64", "--eval_envs", "4", *_TINY],  # the best actor's eval
         "table5.2_measure": ["--episodes", "2", "--grid_step", "1.9"],
         "table5.2_push_energy": ["--episodes", "2", "--masses", "0.2,3.5"],
-        "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "40", "--buffer"]
+        "fig6.2": ["--num_envs", "4", "--total_steps", "40", "--eval_every", "20", "--buffer"]
         + ["40", "--seeds", "2", "--episode_length", "10", "--eval_episodes", "1", "--tiny"]
         + ["--only", "tank"],
     },
@@ -751,9 +751,18 @@ def _same_physics(env_name: str, a: str, b: str) -> bool:
         return False
 
 
-def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:
+def item_fig62(
+    out: str,
+    budget: dict,
+    reuse: str | None = None,
+    work: str = "",
+    max_seconds: float = 0.0,
+    fresh: bool = False,
+) -> dict:
     """The study of :mod:`benchmarks.early_stopping`; with ``reuse``, the folder of one run
-    before with this budget's flags (``early_stopping --merge`` checks them), nothing trained."""
+    before with this budget's flags (``early_stopping --merge`` checks them), nothing trained.
+    Its trainings stop at ``max_seconds`` (:class:`Unfinished`) with their state in ``work``,
+    and continue there on the next command unless ``fresh``."""
     import jax
 
     from benchmarks import early_stopping
@@ -763,9 +772,22 @@ def item_fig62(out: str, budget: dict, reuse: str | None = None) -> dict:
     else:
         # On an accelerator the settings run side by side, one process each (their programs
         # are latency-bound and leave most of the device idle); on a CPU they would share its
-        # cores.
-        how = ["--side_by_side"] if jax.default_backend() != "cpu" else []
-    if early_stopping.main(["--out", out, *budget["fig6.2"], *how]):
+        # cores. Stopped trainings wait in ``work`` (the parts, or the study's progress).
+        if fresh:
+            shutil.rmtree(work, ignore_errors=True)
+            stale = os.path.join(out, "early_stopping.json")
+            if os.path.exists(stale):
+                os.remove(stale)
+        if jax.default_backend() != "cpu":
+            how = ["--side_by_side", "--parts", os.path.join(work, "parts")]
+        else:
+            how = ["--progress", os.path.join(work, "progress")]
+        how += ["--resume"]  # keeps what an earlier command finished or left stopped
+        how += ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
+    rc = early_stopping.main(["--out", out, *budget["fig6.2"], *how])
+    if rc == early_stopping.UNFINISHED:
+        raise Unfinished("its trainings stopped at --max_seconds (the same command continues)")
+    if rc:
         raise RuntimeError("the Fig. 6.2 study failed")
     s = json.load(open(os.path.join(out, "early_stopping.json")))
     d = s.get("final_difference_tank_minus_no_tank", {}).get("forward_distance")
@@ -1112,7 +1134,7 @@ def _run_item(item: str, args, budget: dict, reuse: dict, training: str, fresh: 
         return item_power(out, budget, run_dir, args.max_seconds, fresh)
     if item == "table5.2":
         return item_table52(out, budget, run_dir, args.max_seconds, fresh, reuse.get(item))
-    return item_fig62(out, budget, reuse.get(item))
+    return item_fig62(out, budget, reuse.get(item), run_dir, args.max_seconds, fresh)
 
 
 def main(argv=None) -> int:

@@ -14,12 +14,21 @@ def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them
     out, work = tmp_path / "report", tmp_path / "work"
     argv = ["reproduce", "--out", str(out), "--work", str(work), "--budget", "smoke"]
     # One second stops each training after its first logged chunk (compiling takes longer).
-    assert main([*argv, "--only", "fig4.10,table5.2", "--max_seconds", "1"]) == 0
+    assert main([*argv, "--only", "fig4.10,table5.2,fig6.2", "--max_seconds", "1"]) == 0
     report = (out / "report.md").read_text()
     for item in ("fig4.10", "table5.2"):
         assert not (out / item / "result.json").exists()
         assert f"| {item} | | unfinished: training stopped at step 32 of 64 |" in report
     assert not (out / "table5.2" / "soft_limit.json").exists()
+    # Fig. 6.2's study stopped after its first chunk of two, its state in --work.
+    assert "| fig6.2 | | unfinished: its trainings stopped at --max_seconds" in report
+    assert not (out / "fig6.2" / "result.json").exists()
+    assert (work / "fig6.2" / "progress" / "tank" / "progress.json").exists()
+    capsys.readouterr()
+    assert main([*argv, "--only", "fig6.2"]) == 0
+    assert "tank: continued from chunk 1" in capsys.readouterr().out
+    fig62 = json.loads((out / "fig6.2" / "early_stopping.json").read_text())
+    assert [r["step"] for r in fig62["settings"]["tank"]["training"]] == [20, 40]
     first = json.loads((work / "fig4.10" / "reproduce_seconds.json").read_text())["seconds"]
     capsys.readouterr()
     assert main([*argv, "--only", "fig4.10"]) == 0

@@ -152,7 +152,7 @@ def _fake_study(monkeypatch, before_training=None) -> list[str]:
     off). Returns the list of the settings' keys in the order they trained."""
     trained = []
 
-    def fake_train(name, args, n, key):
+    def fake_train(name, args, n, key, **_):
         if before_training is not None:
             before_training(name, args)
         trained.append(key)
@@ -261,3 +261,30 @@ def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeyp
     doc = json.loads((tmp_path / "early_stopping.json").read_text())
     assert sorted(doc["settings"]) == ["no_tank", "tank"] and doc["config"]["seed"] == 4
     assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.0
+
+
+@pytest.mark.integration
+def test_early_stopping_stopped_at_max_seconds_resumes_to_the_same_result(tmp_path):
+    """A setting's training stopped after its first chunk (``--max_seconds``) exits with
+    status 3 and keeps its state; ``--resume`` continues it to exactly what one sitting
+    gives. Progress written with other flags is refused by name."""
+    import json
+
+    flags = ["--tiny", "--seeds", "2", "--num_envs", "4", "--total_steps", "40"]
+    flags += ["--eval_every", "20", "--buffer", "40", "--episode_length", "10"]
+    flags += ["--eval_episodes", "1", "--only", "tank"]
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert early_stopping.main(["--out", str(whole), *flags]) == 0
+    argv = ["--out", str(parts), *flags]
+    assert early_stopping.main([*argv, "--max_seconds", "1e-9"]) == early_stopping.UNFINISHED
+    assert not (parts / "early_stopping.json").exists()
+    progress = json.loads((parts / "progress" / "tank" / "progress.json").read_text())
+    assert progress["chunks"] == 1 and len(progress["log"]) == 1
+    with pytest.raises(SystemExit):
+        early_stopping.main([*argv, "--resume", "--seed", "5"])
+    assert early_stopping.main([*argv, "--resume"]) == 0
+    got = json.loads((parts / "early_stopping.json").read_text())["settings"]["tank"]
+    want = json.loads((whole / "early_stopping.json").read_text())["settings"]["tank"]
+    assert got["per_seed"] == want["per_seed"]
+    assert [r["return"] for r in got["training"]] == [r["return"] for r in want["training"]]
+    assert not (parts / "progress" / "tank").exists()  # done: its progress is gone
