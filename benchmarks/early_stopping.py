@@ -302,12 +302,17 @@ def resumed(
         return None
     with open(path) as f:
         doc = json.load(f)
-    old = doc.get("config", {})
-    differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
-    if differ:
-        was = ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
+    was = flags_differ(doc.get("config", {}), config)
+    if was:
         p.error(f"{option}: {path} was written with other flags: {was}")
     return doc
+
+
+def flags_differ(old: dict, config: dict) -> str:
+    """The flags whose values differ between two study configs, ``--k old (now new)``
+    joined by commas; empty where they agree."""
+    differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
+    return ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
 
 
 # Flags that say how the study runs, not what it measures: parts written with different
@@ -626,10 +631,8 @@ def _check_progress(p, args, config: dict, names: list[str], counts: list[int]) 
             if not args.resume:
                 shutil.rmtree(folder)
                 continue
-            old = kept.get("config", {})
-            differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
-            if differ:
-                was = ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
+            was = flags_differ(kept.get("config", {}), config)
+            if was:
                 p.error(f"--resume: {folder} was stopped with other flags: {was}")
 
 
