@@ -13,8 +13,9 @@ from benchmarks.cli import main
 def test_max_seconds_leaves_items_unfinished_and_the_same_command_continues_them(tmp_path, capsys):
     out, work = tmp_path / "report", tmp_path / "work"
     argv = ["reproduce", "--out", str(out), "--work", str(work), "--budget", "smoke"]
-    # One second stops each training after its first logged chunk (compiling takes longer).
-    assert main([*argv, "--only", "fig4.10,table5.2,fig6.2", "--max_seconds", "1"]) == 0
+    # A limit shorter than any chunk stops each training after its first logged chunk, even
+    # where its programs come from a filled compilation cache.
+    assert main([*argv, "--only", "fig4.10,table5.2,fig6.2", "--max_seconds", "1e-9"]) == 0
     report = (out / "report.md").read_text()
     for item in ("fig4.10", "table5.2"):
         assert not (out / item / "result.json").exists()
