@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
 import zlib
+
+from benchmarks import common
 
 
 def main(argv=None) -> None:
@@ -65,9 +66,7 @@ def main(argv=None) -> None:
         )
         rec["jax_write_s"] = round(time.perf_counter() - t, 3)
     print(json.dumps(rec), flush=True)
-    rows = json.load(open(args.out))["rows"] if os.path.exists(args.out) else []
-    with open(args.out, "w") as f:
-        json.dump({"rows": rows + [rec]}, f, indent=1)
+    common.append_row(args.out, rec)
 
 
 if __name__ == "__main__":

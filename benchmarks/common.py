@@ -165,6 +165,12 @@ def write_json(path: str, obj: dict) -> None:
     os.replace(path + ".tmp", path)
 
 
+def append_row(path: str, row: dict) -> None:
+    """Add ``row`` to the ``{"rows": [...]}`` file at ``path`` (created if absent), atomically."""
+    rows = json.load(open(path))["rows"] if os.path.exists(path) else []
+    write_json(path, {"rows": rows + [row]})
+
+
 def summarize_result(result: dict) -> dict:
     """Overhead ratios against the target, and nebjax / peer ratios, from the measured rows."""
     out = {}

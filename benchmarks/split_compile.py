@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import threading
 import time
+
+from benchmarks import common
 
 
 def chunk_setup(flags: list, recipe: str = "auto", state: bool = True):
@@ -48,8 +49,11 @@ def chunk_setup(flags: list, recipe: str = "auto", state: bool = True):
     spec = trainer.state_spec(init.out_info)
     if not state:
         return trainer, form, spec, None
-    return trainer, form, spec, jax.block_until_ready(
-        trainer.shard(init.lower().compile()(*init_args))
+    return (
+        trainer,
+        form,
+        spec,
+        jax.block_until_ready(trainer.shard(init.lower().compile()(*init_args))),
     )
 
 
@@ -114,9 +118,7 @@ def main(argv=None) -> None:
         rec["ms_per_iteration"] = round(1e3 * (time.perf_counter() - t) / n, 3)
     rec["iterations_per_chunk"] = n
     print(json.dumps(rec), flush=True)
-    rows = json.load(open(args.out))["rows"] if os.path.exists(args.out) else []
-    with open(args.out, "w") as f:
-        json.dump({"rows": rows + [rec]}, f, indent=1)
+    common.append_row(args.out, rec)
 
 
 if __name__ == "__main__":

@@ -103,6 +103,14 @@ def test_an_earlier_result_is_kept_not_overwritten(tmp_path):
     assert suite.keep_previous(str(path)).endswith("cpu-2core-2026-12-14T05-45-1.json")
 
 
+def test_append_row_keeps_the_earlier_rows(tmp_path):
+    path = str(tmp_path / "sub" / "rows.json")
+    common.append_row(path, {"a": 1})
+    common.append_row(path, {"a": 2})
+    assert json.load(open(path)) == {"rows": [{"a": 1}, {"a": 2}]}
+    assert os.listdir(tmp_path / "sub") == ["rows.json"]  # no temporary file left
+
+
 def test_gpu_profile_refuses_a_cpu_only_machine(tmp_path):
     import jax
 
