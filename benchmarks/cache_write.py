@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -65,6 +66,10 @@ def main(argv=None) -> None:
             "probe", "chunk", executable, backend, int(rec["compile_s"])
         )
         rec["jax_write_s"] = round(time.perf_counter() - t, 3)
+        written = [os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs]
+        if not written:  # the cache was not initialised: nothing was written, nothing timed
+            raise RuntimeError(f"the compilation cache wrote nothing into {folder}")
+        rec["jax_written_bytes"] = sum(os.path.getsize(f) for f in written)
     print(json.dumps(rec), flush=True)
     common.append_row(args.out, rec)
 

@@ -366,8 +366,9 @@ def side_by_side(
     """Run each setting of ``names`` as its own process, all at once, into ``parts/<name>``
     (log: ``parts/<name>/output.txt``), in ``env`` (default: this process's environment),
     with ``extra`` flags; stop a part still running after ``seconds`` (0: never). Each
-    process may take an equal share of a GPU's memory. Returns the part folders and the
-    settings whose part stopped at ``--max_seconds`` (exit status :data:`UNFINISHED`)."""
+    process may take an equal share of a GPU's memory. Returns the part folders, the
+    settings whose part stopped at ``--max_seconds`` (exit status :data:`UNFINISHED`) and
+    those whose part failed (any other status but 0, a stop at ``seconds`` included)."""
     env = dict(os.environ if env is None else env)
     env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.3, 0.9 / len(names)):.2f}")
     running = {}
@@ -388,7 +389,7 @@ def side_by_side(
         if time.time() - report >= 30:
             report = time.time()
             print(f"  {report - t0:.0f} s: " + _progress(parts, names), flush=True)
-    unfinished = []
+    unfinished, failed = [], []
     for name, (proc, log) in running.items():
         proc.wait()
         log.close()
@@ -396,9 +397,10 @@ def side_by_side(
         if proc.returncode == UNFINISHED:
             unfinished.append(name)
         elif proc.returncode:
+            failed.append(name)
             with open(os.path.join(parts, name, "output.txt")) as f:
                 print("".join(f.readlines()[-5:]), end="", flush=True)
-    return [os.path.join(parts, name) for name in names], unfinished
+    return [os.path.join(parts, name) for name in names], unfinished, failed
 
 
 def _progress(parts: str, names: list[str]) -> str:
@@ -570,13 +572,18 @@ def main(argv=None) -> int:
         parts = args.parts or os.path.join(args.out, "parts")
         extra = ["--resume"] if args.resume else []
         extra += ["--max_seconds", f"{args.max_seconds:g}"] if args.max_seconds else []
-        dirs, unfinished = side_by_side(config, names, parts, args.part_seconds, part_env, extra)
+        dirs, unfinished, failed = side_by_side(
+            config, names, parts, args.part_seconds, part_env, extra
+        )
         done = [d for d in dirs if os.path.exists(os.path.join(d, "early_stopping.json"))]
-        if unfinished and not done:
+        rc = merge(p, dirs, path, config, counts) if done else 0
+        if failed:
+            print(f"failed: {', '.join(failed)} (their output.txt says why)", flush=True)
+            return 1
+        if unfinished:
             print(f"unfinished: {', '.join(unfinished)}; --resume continues them", flush=True)
             return UNFINISHED
-        rc = merge(p, dirs, path, config, counts)
-        return UNFINISHED if unfinished else rc
+        return rc
     kept = resumed(p, path, config) if args.resume else None
     _check_progress(p, args, config, names, counts)
     os.makedirs(args.out, exist_ok=True)
@@ -602,13 +609,14 @@ def main(argv=None) -> int:
                 unfinished.append(key)
                 continue
             doc["settings"][key] = record
-            shutil.rmtree(os.path.join(_progress_root(args), key), ignore_errors=True)
             final = doc["settings"][key]["summary"]["forward_distance"][-1]
             print(f"  {key}: final forward distance {final['mean']:.2f} m", flush=True)
             doc["wall_seconds"] = before + time.time() - t_start
             doc["devices"] = setting_devices(doc)
             compare(doc, counts)
             write_json(path, doc)
+            # Only once the result is on disk: a stop before leaves the training to continue.
+            shutil.rmtree(os.path.join(_progress_root(args), key), ignore_errors=True)
             plot(doc, os.path.join(args.out, "fig6.2.png"))
     if unfinished:
         print(f"unfinished: {', '.join(unfinished)}; --resume continues them", flush=True)
@@ -627,8 +635,16 @@ def _check_progress(p, args, config: dict, names: list[str], counts: list[int]) 
             folder = os.path.join(root, setting_key(name, n, counts))
             kept = _progress_record(folder)
             if kept is None:
+                # A save cut off before its progress.json (or none at all): nothing to
+                # continue, and a checkpoint left there would stop Orbax writing that step.
+                shutil.rmtree(folder, ignore_errors=True)
                 continue
             if not args.resume:
+                print(
+                    f"discarded {folder}: a training stopped at chunk {kept.get('chunks')} "
+                    "(--resume continues one)",
+                    flush=True,
+                )
                 shutil.rmtree(folder)
                 continue
             was = flags_differ(kept.get("config", {}), config)

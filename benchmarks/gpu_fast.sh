@@ -201,15 +201,22 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
           llvmpar) flags="--compile_cache /tmp/cache-v"; min=""
             xla="--xla_gpu_enable_llvm_module_compilation_parallelism=true" ;;
           xlacaches) flags="--compile_cache /tmp/cache-v"; min=""; caches=all ;;
-          *) flags="--compile_cache /tmp/cache-v"; min="" ;;
+          on) flags="--compile_cache /tmp/cache-v"; min="" ;;
+          *) echo "unknown variant $v (off nowrite on llvmpar xlacaches)" >&2; continue ;;
         esac
         # shellcheck disable=SC2086
         XLA_FLAGS="$xla" JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=$caches \
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${min:-1} timeout 90 $py -m train.cli train \
           --env reacher2d --total_steps 204800 --checkpoint_every 0 --quiet --out /tmp/run-v \
-          $flags > /tmp/run-v.log 2>&1
-        $py -c "import json,sys; d=json.load(open('/tmp/run-v/startup.json')); d['variant']=sys.argv[1]; print(json.dumps(d))" \
-          "$v" | tee -a "$out/compile-variants.jsonl"
+          $flags > /tmp/run-v.log 2>&1 || tail -5 /tmp/run-v.log >&2
+        # A failed run leaves no startup.json: its row says so, with the log's end.
+        $py -c "
+import json, os, sys
+d = {'error': open('/tmp/run-v.log').read()[-400:]}
+if os.path.exists('/tmp/run-v/startup.json'):
+    d = json.load(open('/tmp/run-v/startup.json'))
+d['variant'] = sys.argv[1]
+print(json.dumps(d))" "$v" | tee -a "$out/compile-variants.jsonl"
       done ;;
     putmodel)  # what mjx.put_model costs on the accelerator, and cheaper ways to the same model
       timeout 120 $py -m benchmarks.put_model | tee "$out/put-model.json" ;;

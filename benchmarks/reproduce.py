@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import glob
 import json
 import os
 import shutil
@@ -784,7 +785,15 @@ def item_fig62(
             how = ["--progress", os.path.join(work, "progress")]
         how += ["--resume"]  # keeps what an earlier command finished or left stopped
         how += ["--max_seconds", f"{max_seconds:g}"] if max_seconds else []
-    rc = early_stopping.main(["--out", out, *budget["fig6.2"], *how])
+    try:
+        rc = early_stopping.main(["--out", out, *budget["fig6.2"], *how])
+    except SystemExit as e:  # the study refused its flags, as printed above
+        if not e.code:
+            raise
+        raise RuntimeError(
+            f"the Fig. 6.2 study refused to continue (above): remove {work} and {out} to "
+            "start it afresh with this command's flags"
+        ) from None
     if rc == early_stopping.UNFINISHED:
         raise Unfinished("its trainings stopped at --max_seconds (the same command continues)")
     if rc:
@@ -1117,6 +1126,27 @@ def _check_seed(p: argparse.ArgumentParser, args) -> None:
                     f"--work {args.work} holds {item}'s training from --seed {seed}, not "
                     f"{args.seed}: give another --work for another seed set"
                 )
+    for path, record in _fig62_records(args.out, args.work):
+        seed = record.get("config", {}).get("seed", 0)
+        if seed != args.seed:
+            p.error(
+                f"{path} holds fig6.2's study from --seed {seed}, not {args.seed}: give "
+                "another --out and --work for another seed set"
+            )
+
+
+def _fig62_records(out: str, work: str) -> list[tuple[str, dict]]:
+    """Fig. 6.2's files an earlier command left: the study's result, its parts' results and
+    the progress of its stopped trainings (``early_stopping --progress``, on a CPU, and each
+    part's, side by side), as ``(path, contents)``."""
+    found = [os.path.join(out, "fig6.2", "early_stopping.json")]
+    for pattern in (
+        ("parts", "*", "early_stopping.json"),
+        ("progress", "*", "progress.json"),
+        ("parts", "*", "progress", "*", "progress.json"),
+    ):
+        found += sorted(glob.glob(os.path.join(work, "fig6.2", *pattern)))
+    return [(f, json.load(open(f))) for f in found if os.path.exists(f)]
 
 
 def _run_item(item: str, args, budget: dict, reuse: dict, training: str, fresh: bool) -> dict:
@@ -1203,6 +1233,13 @@ def _earlier(out: str, work: str) -> tuple[dict, dict]:
         for item in ("fig4.6-4.7", "fig4.10", "table5.2")
         if item not in results and _stopped(os.path.join(work, item))
     }
+    stopped = [
+        f"{os.path.basename(os.path.dirname(path))} at chunk {record['chunks']}"
+        for path, record in _fig62_records(out, work)
+        if path.endswith("progress.json")
+    ]
+    if stopped and "fig6.2" not in results:
+        unfinished["fig6.2"] = f"trainings stopped at --max_seconds: {', '.join(stopped)}"
     from benchmarks.affordance import POLICIES
 
     trained = os.path.exists(os.path.join(out, "table5.2", POLICIES))

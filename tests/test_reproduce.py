@@ -314,6 +314,26 @@ def test_seed_starts_the_reacher_items_and_fig62_elsewhere_and_keeps_sets_apart(
         main(["reproduce", "--out", str(out), "--only", "fig6.2", "--seed", "7"])
 
 
+def test_fig62_trainings_left_stopped_are_reported_and_keep_seed_sets_apart(tmp_path, capsys):
+    """Fig. 6.2's settings stopped at ``--max_seconds`` in ``--work`` (the study's progress
+    on a CPU, a part's side by side): a later command names them as unfinished, and one with
+    another ``--seed`` is refused by name before anything runs."""
+    out, work = tmp_path / "out", tmp_path / "work"
+    for folder in ("progress/tank", "parts/no_tank/progress/no_tank"):
+        (work / "fig6.2" / folder).mkdir(parents=True)
+        record = {"config": {"seed": 0}, "chunks": 1 + ("parts" in folder)}
+        (work / "fig6.2" / folder / "progress.json").write_text(json.dumps(record))
+    _, unfinished = reproduce._earlier(str(out), str(work))
+    assert unfinished == {
+        "fig6.2": "trainings stopped at --max_seconds: tank at chunk 1, no_tank at chunk 2"
+    }
+    argv = ["reproduce", "--out", str(out), "--work", str(work), "--only", "fig6.2"]
+    with pytest.raises(SystemExit):
+        main([*argv, "--seed", "7"])
+    assert "holds fig6.2's study from --seed 0, not 7" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_compare_sets_another_seed_sets_verdicts_beside_these(tmp_path, study):
     first, second = tmp_path / "seed0", tmp_path / "seed7"
     with pytest.raises(SystemExit):  # not a report folder

@@ -263,8 +263,34 @@ def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeyp
     assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.0
 
 
+def test_early_stopping_side_by_side_a_failed_part_fails_the_study(tmp_path, monkeypatch):
+    """A part that crashed makes the study's exit status 1 even where another part only
+    stopped at ``--max_seconds`` (status 3): the crash is not hidden behind "unfinished"."""
+    statuses = {"tank": 1, "no_tank": early_stopping.UNFINISHED}
+
+    class Ended:
+        def __init__(self, code):
+            self.returncode = code
+
+        def poll(self):
+            return self.returncode
+
+        def wait(self):
+            return self.returncode
+
+    def fake_spawn(cmd, log, env):
+        return Ended(statuses[cmd[cmd.index("--only") + 1]])
+
+    monkeypatch.setattr(early_stopping, "_spawn", fake_spawn)
+    flags = ["--tiny", "--seeds", "2", "--total_steps", "1000", "--eval_every", "500"]
+    argv = ["--out", str(tmp_path), "--only", "tank,no_tank", "--side_by_side", *flags]
+    assert early_stopping.main([*argv, "--buffer", "500"]) == 1
+    statuses["tank"] = early_stopping.UNFINISHED
+    assert early_stopping.main([*argv, "--buffer", "500"]) == early_stopping.UNFINISHED
+
+
 @pytest.mark.integration
-def test_early_stopping_stopped_at_max_seconds_resumes_to_the_same_result(tmp_path):
+def test_early_stopping_stopped_at_max_seconds_resumes_to_the_same_result(tmp_path, capsys):
     """A setting's training stopped after its first chunk (``--max_seconds``) exits with
     status 3 and keeps its state; ``--resume`` continues it to exactly what one sitting
     gives. Progress written with other flags is refused by name."""
@@ -282,6 +308,8 @@ def test_early_stopping_stopped_at_max_seconds_resumes_to_the_same_result(tmp_pa
     assert progress["chunks"] == 1 and len(progress["log"]) == 1
     with pytest.raises(SystemExit):
         early_stopping.main([*argv, "--resume", "--seed", "5"])
+    assert "was stopped with other flags: --seed 0 (now 5)" in capsys.readouterr().err
+    assert (parts / "progress" / "tank" / "progress.json").exists()  # kept for the right flags
     assert early_stopping.main([*argv, "--resume"]) == 0
     got = json.loads((parts / "early_stopping.json").read_text())["settings"]["tank"]
     want = json.loads((whole / "early_stopping.json").read_text())["settings"]["tank"]
