@@ -163,7 +163,8 @@ def train_setting(
             # Each file written whole before progress.json names it: a stop at any point
             # leaves the previous progress readable (Orbax keeps the last two checkpoints).
             os.makedirs(progress, exist_ok=True)
-            checkpoint.save(progress, i + 1, ls)
+            if not checkpoint.save(progress, i + 1, ls):
+                raise RuntimeError(f"{progress} holds a checkpoint at chunk {i + 1} or later")
             name = f"snapshots-{i + 1}.msgpack"
             write_params(
                 os.path.join(progress, name), {f"{j:04d}": x for j, x in enumerate(snapshots)}

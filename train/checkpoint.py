@@ -53,14 +53,15 @@ def _abstract(like: Any) -> Any:
     return jax.tree.map(one, like)
 
 
-def save(run_dir: str, step: int, state: Any) -> None:
+def save(run_dir: str, step: int, state: Any) -> bool:
     """Save ``state`` (a :class:`train.loop.LoopState`) as checkpoint ``step``. Orbax writes
     to a temporary directory and renames it when complete, so an interrupted write leaves no
-    checkpoint that loads."""
+    checkpoint that loads. False where nothing was written: Orbax keeps a checkpoint already
+    there at ``step`` or later."""
     ocp = _ocp()
     params = {"actor": state.agent.actor, "critic": state.agent.critic}
     with manager(run_dir) as mngr:
-        mngr.save(
+        saved = mngr.save(
             step,
             args=ocp.args.Composite(
                 state=ocp.args.StandardSave(_nonempty(state)),
@@ -68,6 +69,7 @@ def save(run_dir: str, step: int, state: Any) -> None:
             ),
         )
         mngr.wait_until_finished()
+    return bool(saved)
 
 
 def latest_step(run_dir: str) -> int | None:
