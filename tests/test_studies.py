@@ -263,6 +263,27 @@ def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeyp
     assert doc["final_difference_tank_minus_no_tank"]["forward_distance"]["difference"] == 4.0
 
 
+def test_early_stopping_clears_progress_it_cannot_continue(tmp_path, monkeypatch, capsys):
+    """A setting's progress folder without its progress.json (a save cut off) is cleared
+    before training, so no stale checkpoint is left for Orbax to keep in place of a new one;
+    one with it is discarded, saying so, where the command has no ``--resume``."""
+    import json
+
+    _fake_study(monkeypatch)
+    flags = ["--tiny", "--seeds", "3", "--total_steps", "1000", "--eval_every", "500"]
+    argv = ["--out", str(tmp_path), "--only", "tank", *flags, "--buffer", "500"]
+    cut = tmp_path / "progress" / "tank" / "checkpoints" / "1"
+    cut.mkdir(parents=True)
+    assert early_stopping.main([*argv, "--resume"]) == 0
+    assert not (tmp_path / "progress" / "tank").exists()
+    (tmp_path / "progress" / "tank").mkdir(parents=True)
+    (tmp_path / "progress" / "tank" / "progress.json").write_text(json.dumps({"chunks": 1}))
+    capsys.readouterr()
+    assert early_stopping.main(argv) == 0
+    assert "discarded" in capsys.readouterr().out
+    assert not (tmp_path / "progress" / "tank").exists()
+
+
 def test_early_stopping_side_by_side_a_failed_part_fails_the_study(tmp_path, monkeypatch):
     """A part that crashed makes the study's exit status 1 even where another part only
     stopped at ``--max_seconds`` (status 3): the crash is not hidden behind "unfinished"."""
