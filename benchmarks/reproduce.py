@@ -788,7 +788,7 @@ def item_fig62(
     try:
         rc = early_stopping.main(["--out", out, *budget["fig6.2"], *how])
     except SystemExit as e:  # the study refused its flags, as printed above
-        if not e.code:
+        if not e.code or reuse:  # --merge's refusal of the study is the command's own error
             raise
         raise RuntimeError(
             f"the Fig. 6.2 study refused to continue (above): remove {work} and {out} to "
