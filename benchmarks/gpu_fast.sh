@@ -14,7 +14,7 @@
 # (the chunk's compile against its halves', benchmarks/split_compile.py), cachewrite (the
 # chunk's executable written into the compilation cache, benchmarks/cache_write.py), variants
 # (cold starts with the cache off, on without executable writes, and on; VARIANTS also takes
-# llvmpar and xlacaches). SEEDS8_FLAGS adds
+# llvmpar, xlacaches and noxla). SEEDS8_FLAGS adds
 # flags to seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
 # its summary.
 set -uo pipefail
@@ -191,7 +191,8 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       timeout 150 $py -m benchmarks.cache_write --env reacher2d --out "$out/cache-write.json" ;;
     variants)  # the default command, short, cold: cache off, on without executable writes, on;
       # llvmpar: on, with XLA's LLVM module split across threads; xlacaches: on, with JAX's
-      # XLA caches all enabled (the kernel cache, which turns that split on too)
+      # XLA caches all enabled (the kernel cache, which turns that split on too); noxla: on,
+      # with none of XLA's caches (no per-fusion autotuning results written)
       for v in ${VARIANTS:-off nowrite on off nowrite on}; do
         rm -rf /tmp/cache-v /tmp/run-v; mkdir -p /tmp/cache-v
         xla=""; caches=xla_gpu_per_fusion_autotune_cache_dir
@@ -201,8 +202,9 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
           llvmpar) flags="--compile_cache /tmp/cache-v"; min=""
             xla="--xla_gpu_enable_llvm_module_compilation_parallelism=true" ;;
           xlacaches) flags="--compile_cache /tmp/cache-v"; min=""; caches=all ;;
+          noxla) flags="--compile_cache /tmp/cache-v"; min=""; caches=none ;;
           on) flags="--compile_cache /tmp/cache-v"; min="" ;;
-          *) echo "unknown variant $v (off nowrite on llvmpar xlacaches)" >&2; continue ;;
+          *) echo "unknown variant $v (off nowrite on llvmpar xlacaches noxla)" >&2; continue ;;
         esac
         # shellcheck disable=SC2086
         XLA_FLAGS="$xla" JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=$caches \
