@@ -225,6 +225,19 @@ def test_early_stopping_merge_joins_settings_run_side_by_side(tmp_path, monkeypa
     assert "is in more than one of" in capsys.readouterr().err
 
 
+class _Ended:
+    """A part's process that has already ended with ``returncode``."""
+
+    def __init__(self, returncode):
+        self.returncode = returncode
+
+    def poll(self):
+        return self.returncode
+
+    def wait(self):
+        return self.returncode
+
+
 def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeypatch):
     """``--side_by_side`` starts one part per setting, with the study's own flags (so that
     the parts merge: a flag lost on the way would be refused), and joins them."""
@@ -233,20 +246,11 @@ def test_early_stopping_side_by_side_runs_one_part_per_setting(tmp_path, monkeyp
     _fake_study(monkeypatch)
     calls = []
 
-    class Finished:
-        returncode = 0
-
-        def poll(self):
-            return 0
-
-        def wait(self):
-            return 0
-
     def fake_spawn(cmd, log, env):  # the part runs here, in this process
         calls.append((cmd, env["XLA_PYTHON_CLIENT_MEM_FRACTION"]))
         assert cmd[1:3] == ["-m", "benchmarks.early_stopping"]
         assert early_stopping.main(cmd[3:]) == 0
-        return Finished()
+        return _Ended(0)
 
     monkeypatch.setattr(early_stopping, "_spawn", fake_spawn)
     monkeypatch.delenv("XLA_PYTHON_CLIENT_MEM_FRACTION", raising=False)
@@ -289,18 +293,8 @@ def test_early_stopping_side_by_side_a_failed_part_fails_the_study(tmp_path, mon
     stopped at ``--max_seconds`` (status 3): the crash is not hidden behind "unfinished"."""
     statuses = {"tank": 1, "no_tank": early_stopping.UNFINISHED}
 
-    class Ended:
-        def __init__(self, code):
-            self.returncode = code
-
-        def poll(self):
-            return self.returncode
-
-        def wait(self):
-            return self.returncode
-
     def fake_spawn(cmd, log, env):
-        return Ended(statuses[cmd[cmd.index("--only") + 1]])
+        return _Ended(statuses[cmd[cmd.index("--only") + 1]])
 
     monkeypatch.setattr(early_stopping, "_spawn", fake_spawn)
     flags = ["--tiny", "--seeds", "2", "--total_steps", "1000", "--eval_every", "500"]
