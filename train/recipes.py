@@ -115,8 +115,10 @@ RECIPES: dict[str, Recipe] = {
 CPU_RECIPES: dict[str, Recipe] = {
     # 32 envs and half an update per env step (16 x 128), small networks, one critic: 10 of
     # 10 seeds within 15 minutes on one core of a 2-core CPU (``--cpu_cores`` keeps it there).
+    # The budgeted "default" physics: the MJCF's parity at a cheaper row, 10 of 10 seeds
+    # within 15 minutes on it too (docs/fast.md, "The CPU recipe's physics").
     "reacher2d": Recipe(
-        env={"physics": "mjcf"},
+        env={"physics": "default"},
         train={
             "eval_physics": "",
             "num_envs": 32,
