@@ -162,9 +162,9 @@ def test_the_recipe_trains_fast_and_evaluates_on_the_budgeted_physics():
     trainer = Trainer(tc, lc, env_overrides=env)
     assert trainer.neb_env.unwrapped.mj_model.opt.iterations == 2
     assert trainer.eval_env.unwrapped.mj_model.opt.iterations == 5
-    # The CPU form keeps the MJCF's own options for training and evaluation alike.
+    # The CPU form trains and evaluates on the budgeted "default" alike.
     train, _, _, env, _ = resolve_train_flags(["--env", "reacher2d"], None, "cpu")
-    assert env == {"physics": "mjcf"} and train["eval_physics"] == ""
+    assert env == {"physics": "default"} and train["eval_physics"] == ""
     # A user's --env.physics replaces the recipe's.
     _, _, _, env, _ = resolve_train_flags(
         ["--env", "reacher2d", "--env.physics", "default"], None, "accelerator"
