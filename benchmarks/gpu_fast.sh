@@ -195,15 +195,15 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       # with none of XLA's caches (no per-fusion autotuning results written)
       for v in ${VARIANTS:-off nowrite on off nowrite on}; do
         rm -rf /tmp/cache-v /tmp/run-v; mkdir -p /tmp/cache-v
-        xla=""; caches=xla_gpu_per_fusion_autotune_cache_dir
+        # Each variant is the cache on (JAX's defaults) with what it changes.
+        flags="--compile_cache /tmp/cache-v"; min=""; xla=""; caches=xla_gpu_per_fusion_autotune_cache_dir
         case $v in
-          off) flags="--compile_cache off"; min="" ;;
-          nowrite) flags="--compile_cache /tmp/cache-v"; min=1000 ;;
-          llvmpar) flags="--compile_cache /tmp/cache-v"; min=""
-            xla="--xla_gpu_enable_llvm_module_compilation_parallelism=true" ;;
-          xlacaches) flags="--compile_cache /tmp/cache-v"; min=""; caches=all ;;
-          noxla) flags="--compile_cache /tmp/cache-v"; min=""; caches=none ;;
-          on) flags="--compile_cache /tmp/cache-v"; min="" ;;
+          off) flags="--compile_cache off" ;;
+          nowrite) min=1000 ;;
+          llvmpar) xla="--xla_gpu_enable_llvm_module_compilation_parallelism=true" ;;
+          xlacaches) caches=all ;;
+          noxla) caches=none ;;
+          on) ;;
           *) echo "unknown variant $v (off nowrite on llvmpar xlacaches noxla)" >&2; continue ;;
         esac
         # shellcheck disable=SC2086
