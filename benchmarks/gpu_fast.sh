@@ -14,7 +14,7 @@
 # (the chunk's compile against its halves', benchmarks/split_compile.py), cachewrite (the
 # chunk's executable written into the compilation cache, benchmarks/cache_write.py), variants
 # (cold starts with the cache off, on without executable writes, and on; VARIANTS also takes
-# llvmpar, xlacaches and noxla). SEEDS8_FLAGS adds
+# xlacaches and noxla). SEEDS8_FLAGS adds
 # flags to seeds8 (a candidate, e.g. --learner.matmul_precision BF16_BF16_F32) and SEEDS8_NAME names
 # its summary.
 set -uo pipefail
@@ -46,8 +46,7 @@ for part in $parts; do
       grep -iE "time|took" /tmp/timers.log | grep -v "^[a-z_]*: " | cut -c1-300 | head -400 \
         > "$out/compile-timers.txt"
       for flags in "--xla_llvm_disable_expensive_passes=true" \
-          "--xla_backend_optimization_level=0" \
-          "--xla_gpu_enable_llvm_module_compilation_parallelism=true"; do
+          "--xla_backend_optimization_level=0"; do
         echo "== $flags"
         XLA_FLAGS="$flags" timeout 120 $py -m benchmarks.startup --env reacher2d \
           --label="$flags" --out "$out/startup.json" 2>&1 | grep -E "^[a-z_]+: [0-9.]+ s|rror"
@@ -190,24 +189,23 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       # zlib (JAX's fallback) and zstd (benchmarks/cache_write.py)
       timeout 150 $py -m benchmarks.cache_write --env reacher2d --out "$out/cache-write.json" ;;
     variants)  # the default command, short, cold: cache off, on without executable writes, on;
-      # llvmpar: on, with XLA's LLVM module split across threads; xlacaches: on, with JAX's
-      # XLA caches all enabled (the kernel cache, which turns that split on too); noxla: on,
+      # xlacaches: on, with JAX's XLA caches all enabled (the kernel cache, which also splits
+      # XLA's LLVM module across threads); noxla: on,
       # with none of XLA's caches (no per-fusion autotuning results written)
       for v in ${VARIANTS:-off nowrite on off nowrite on}; do
         rm -rf /tmp/cache-v /tmp/run-v; mkdir -p /tmp/cache-v
         # Each variant is the cache on (JAX's defaults) with what it changes.
-        flags="--compile_cache /tmp/cache-v"; min=""; xla=""; caches=xla_gpu_per_fusion_autotune_cache_dir
+        flags="--compile_cache /tmp/cache-v"; min=""; caches=xla_gpu_per_fusion_autotune_cache_dir
         case $v in
           off) flags="--compile_cache off" ;;
           nowrite) min=1000 ;;
-          llvmpar) xla="--xla_gpu_enable_llvm_module_compilation_parallelism=true" ;;
           xlacaches) caches=all ;;
           noxla) caches=none ;;
           on) ;;
-          *) echo "unknown variant $v (off nowrite on llvmpar xlacaches noxla)" >&2; continue ;;
+          *) echo "unknown variant $v (off nowrite on xlacaches noxla)" >&2; continue ;;
         esac
         # shellcheck disable=SC2086
-        XLA_FLAGS="$xla" JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=$caches \
+        JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=$caches \
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=${min:-1} timeout 90 $py -m train.cli train \
           --env reacher2d --total_steps 204800 --checkpoint_every 0 --quiet --out /tmp/run-v \
           $flags > /tmp/run-v.log 2>&1 || tail -5 /tmp/run-v.log >&2

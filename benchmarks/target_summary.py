@@ -6,7 +6,10 @@ start-up went) in OUT and writes, per seed, the time to the success rule from th
 start, the env steps it took and the first row's time, with the median, the largest and a
 95% t-interval of the mean over the seeds. ``--printed SEED=SECONDS`` adds a seed whose
 metrics did not come back, from the time the command printed (marked as such).
-``--seeds_run RUN_DIR`` summarises one ``nebjax train --seeds N`` run instead.
+``--seeds_run RUN_DIR`` summarises one ``nebjax train --seeds N`` run instead, and ``--learn
+METRICS.jsonl --seeds N [--sweep FIELD=V1,V2,...]`` one run of part ``learn``: each run's env
+steps to the first evaluation at or above ``--solve_rate``, grouped by swept value (runs are
+value-major, ``seeds`` per value).
 """
 
 from __future__ import annotations
@@ -108,17 +111,75 @@ def seeds_summary(run_dir: str, card: str, flags: str) -> dict:
     return rec
 
 
+def learn_summary(
+    metrics_path: str, seeds: int, sweep: str = "", solve_rate: float = 0.9, card: str = ""
+) -> dict:
+    """One ``learn`` run's env steps to the rule per run, grouped by swept value."""
+    rows = [json.loads(line) for line in open(metrics_path)]
+    evals = [r for r in rows if "eval/success_rate" in r]
+    if not evals:
+        raise ValueError(f"{metrics_path}: no evaluation rows")
+    n = len(evals[0]["eval/success_rate"])
+    field, _, values = sweep.partition("=")
+    values = [float(v) for v in values.split(",")] if sweep else [None]
+    if n != seeds * len(values):
+        raise ValueError(f"{metrics_path}: {n} runs, not {seeds} seeds x {len(values)} values")
+    steps = [
+        next((r["step"] for r in evals if r["eval/success_rate"][i] >= solve_rate), None)
+        for i in range(n)
+    ]
+    groups = []
+    for j, value in enumerate(values):
+        mine = steps[j * seeds : (j + 1) * seeds]
+        done = [s for s in mine if s is not None]
+        groups.append(
+            {
+                "value": value,
+                "steps_to_solve": mine,
+                "solved": f"{len(done)} of {seeds}",
+                "mean_steps_solved": float(np.mean(done)) if done else None,
+            }
+        )
+    return {
+        "card": card,
+        "metrics": os.path.basename(metrics_path),
+        "sweep_field": field or None,
+        "solve_rate": solve_rate,
+        "eval_steps": [r["step"] for r in evals],
+        "last_step": rows[-1]["step"],
+        "row_seconds_median": round(float(np.median([r["chunk_seconds"] for r in rows[1:]])), 3),
+        "groups": groups,
+    }
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("folder", nargs="?")
     p.add_argument(
         "--seeds_run", default="", help="a --seeds N run's folder, summarised instead of FOLDER"
     )
+    p.add_argument("--learn", nargs="*", default=[], help="part learn's METRICS.jsonl files")
+    p.add_argument("--sweep", nargs="*", default=[], help="each --learn file's sweep, or -")
+    p.add_argument("--seeds", type=int, default=1, help="--learn: seeds per swept value")
+    p.add_argument("--solve_rate", type=float, default=0.9)
     p.add_argument("--card", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--printed", nargs="*", default=[], help="SEED=SECONDS")
     p.add_argument("--flags", default="", help="the flags every run added to the protocol's")
     args = p.parse_args(argv)
+    if args.learn:
+        sweeps = args.sweep or ["-"] * len(args.learn)
+        if len(sweeps) != len(args.learn):
+            p.error("--sweep needs one value (or -) per --learn file")
+        result = [
+            learn_summary(m, args.seeds, "" if s == "-" else s, args.solve_rate, args.card)
+            for m, s in zip(args.learn, sweeps, strict=True)
+        ]
+        for r in result:
+            print(r["metrics"], [(g["value"], g["steps_to_solve"]) for g in r["groups"]])
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=1)
+        return
     if args.seeds_run:
         result = seeds_summary(args.seeds_run, args.card, args.flags)
         print(json.dumps({k: v for k, v in result.items() if k != "startup"}))

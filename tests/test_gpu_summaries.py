@@ -89,3 +89,32 @@ def test_seeds_summary_gives_each_runs_time_and_the_last(tmp_path):
     assert out["all_solved_at_s"] is None and out["stopped_by"] == "max_seconds"
     assert out["last_eval_success"] == [0.97, 0.8] and out["eval_seconds_median"] == 1.5
     assert out["first_row_s"] == 20.0 and out["row_seconds_median"] == 2.0
+
+
+def test_learn_summary_groups_runs_by_swept_value(tmp_path):
+    import json
+
+    import pytest
+
+    from benchmarks.target_summary import learn_summary
+
+    rows = [
+        {"step": 100, "chunk_seconds": 9.0},
+        {"step": 200, "chunk_seconds": 2.0, "eval/success_rate": [0.95, 0.5, 0.1, 0.2]},
+        {"step": 300, "chunk_seconds": 2.0, "eval/success_rate": [0.5, 0.9, 0.89, 0.3]},
+    ]
+    path = tmp_path / "learn-x.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = learn_summary(str(path), 2, "learner.tau=0.05,0.1", card="card")
+    assert out["sweep_field"] == "learner.tau" and out["eval_steps"] == [200, 300]
+    first, second = out["groups"]
+    # the first evaluation at or above the rate counts, even if a later one falls below it
+    assert first == {
+        "value": 0.05,
+        "steps_to_solve": [200, 300],
+        "solved": "2 of 2",
+        "mean_steps_solved": 250.0,
+    }
+    assert second["steps_to_solve"] == [None, None] and second["mean_steps_solved"] is None
+    with pytest.raises(ValueError, match="4 runs, not 3 seeds x 2 values"):
+        learn_summary(str(path), 3, "learner.tau=0.05,0.1")
