@@ -96,6 +96,8 @@ def trainer_for(setting: str, args, num_envs: int):
         buffer_capacity=args.buffer,
         **({"actor_hidden": (32,), "critic_hidden": (32,)} if args.tiny else {}),
     )
+    if getattr(args, "physics", None) is not None:
+        env = {**env, "physics": args.physics}
     return Trainer(config, learner, tank=tank or None, env_overrides=env)
 
 
@@ -170,7 +172,7 @@ def train_setting(
                 os.path.join(progress, name), {f"{j:04d}": x for j, x in enumerate(snapshots)}
             )
             record = {
-                "config": {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG},
+                "config": study_config(args),
                 "chunks": i + 1,
                 "snapshots": name,
                 "log": log,
@@ -311,9 +313,36 @@ def resumed(
 
 def flags_differ(old: dict, config: dict) -> str:
     """The flags whose values differ between two study configs, ``--k old (now new)``
-    joined by commas; empty where they agree."""
+    joined by commas; empty where they agree. A config written before ``--physics`` existed
+    trained on what its env's ``default`` meant then (``_physics_before``)."""
+    if "physics" in config and "physics" not in old:
+        old = {**old, "physics": _physics_before(old.get("env", "halfcheetah"))}
     differ = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
     return ", ".join(f"--{k} {old.get(k)!r} (now {config.get(k)!r})" for k in differ)
+
+
+def study_config(args: argparse.Namespace) -> dict:
+    """The flags a study's results depend on, as its ``config`` records them: ``physics`` as
+    the written-out options it stands for (``envs.written_physics``; None for a task without
+    the setting)."""
+    import envs
+
+    config = {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG}
+    config["physics"] = envs.written_physics(args.env, args.physics)
+    return config
+
+
+def _physics_before(env_name: str) -> str | None:
+    """The written-out options of ``env_name``'s ``default`` physics before study configs
+    recorded them (``envs.registry.PHYSICS_BEFORE_RECORDED``)."""
+    import envs
+    from envs.registry import PHYSICS_BEFORE_RECORDED
+
+    try:
+        preset = PHYSICS_BEFORE_RECORDED.get(env_name, {}).get("default", "default")
+        return envs.written_physics(env_name, preset)
+    except ValueError:
+        return None
 
 
 # Flags that say how the study runs, not what it measures: parts written with different
@@ -341,6 +370,8 @@ def part_command(config: dict, setting: str, out: str, extra: tuple = ()) -> lis
     cmd = [sys.executable, "-m", "benchmarks.early_stopping", "--only", setting, "--out", out]
     cmd += list(extra)
     for key, value in config.items():
+        if value is None:  # --physics of a task without the setting
+            continue
         if isinstance(value, bool):
             cmd += [f"--{key}"] if value else []
         else:
@@ -472,6 +503,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--eval_every", type=int, default=10_000)
     p.add_argument("--eval_episodes", type=int, default=4, help="episodes per run and snapshot")
     p.add_argument("--episode_length", type=int, default=1000)
+    p.add_argument(
+        "--physics",
+        default="default",
+        help="the task's physics (a preset or KEY=VALUE,...); the study's config records the "
+        "written-out options it stands for",
+    )
     p.add_argument("--tiny", action="store_true", help="small networks (smoke runs)")
     p.add_argument(
         "--resume",
@@ -515,6 +552,16 @@ def _check(p: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[s
     if args.max_seconds < 0:
         p.error(f"--max_seconds must be >= 0, got {args.max_seconds}")
     counts = _counts(p, args.num_envs)
+    import envs
+
+    try:
+        envs.spec(args.env)
+    except ValueError as e:
+        p.error(f"--env: {e}")
+    try:
+        envs.written_physics(args.env, args.physics)
+    except ValueError as e:
+        p.error(f"--physics: {e}")
     for name in ("total_steps", "buffer", "eval_every", "seeds", "eval_episodes"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
@@ -560,7 +607,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     names, counts = _check(p, args)
     path = os.path.join(args.out, "early_stopping.json")
-    config = {k: v for k, v in vars(args).items() if k not in _NOT_CONFIG}
+    config = study_config(args)
     if args.merge:
         return merge(p, [d for d in args.merge.split(",") if d], path, config, counts)
     part_env = dict(os.environ)  # the parts' environment, before this process changes it

@@ -118,7 +118,7 @@ PY
         timeout 60 $py -m benchmarks.physics --env arm1d_push --no_parity --num_envs 1024 \
           --repeats 2 --grid "$setting" --out "$out/physics.json"
       done
-      for setting in default "iterations=4,ls_iterations=4" "iterations=4,ls_iterations=2" \
+      for setting in mjcf default "iterations=4,ls_iterations=2" \
           "iterations=4,ls_iterations=4,disable=warmstart" "iterations=6,ls_iterations=8"; do
         timeout 45 $py -m benchmarks.physics --env halfcheetah --no_parity --num_envs 1024,4096 \
           --repeats 2 --grid "$setting" --out "$out/physics.json"

@@ -91,7 +91,8 @@ BUDGETS = {
         "fig6.2": ["--seeds", "16"],
     },
     # The seed counts the committed reports and studies ran with (3 reacher seeds, 4 for
-    # Fig. 4.10, 4 per K, 8 per Fig. 6.2 setting): ``--reuse`` of those studies needs it.
+    # Fig. 4.10, 4 per K, 8 per Fig. 6.2 setting), and the physics: ``--reuse`` of those
+    # studies needs it. Fig. 6.2's ran on halfcheetah's MJCF options, its default then.
     "seeds3": {
         "reacher": ["--seeds", "3"],
         "power": ["--seeds", "4", "--total_steps", "4096000"],
@@ -101,7 +102,7 @@ BUDGETS = {
         "table5.2": [],
         "table5.2_measure": [],
         "table5.2_push_energy": ["--episodes", "16"],
-        "fig6.2": [],
+        "fig6.2": ["--physics", "mjcf"],
     },
     "smoke": {
         "reacher": ["--seeds", "2", "--num_envs", "8", "--total_steps", "64", "--log_every", "32"]
@@ -740,12 +741,10 @@ def check_table52_reuse(folder: str, budget: dict) -> str | None:
 
 def _same_physics(env_name: str, a: str, b: str) -> bool:
     """Whether two physics settings of a task (preset names or options) are the same options."""
-    import importlib
-
     import envs
     from envs.physics import resolve
 
-    presets = importlib.import_module(envs.spec(env_name).task.__module__).PHYSICS
+    presets = envs.physics_presets(env_name) or {}
     try:
         return resolve(a, presets) == resolve(b, presets)
     except ValueError:

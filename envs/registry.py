@@ -138,6 +138,50 @@ def task_config(name: str, **overrides) -> Any:
     return s.task_config(**settings)
 
 
+# Presets whose meaning changed before a run's config recorded the options its presets stood
+# for (train.api.RunConfig.record): an unrecorded config's preset name is read as what it
+# meant then. halfcheetah's "default" was its MJCF's own options (4 / 8) until 2026-12-24.
+PHYSICS_BEFORE_RECORDED: dict[str, dict[str, str]] = {"halfcheetah": {"default": "mjcf"}}
+
+
+def physics_presets(name: str) -> dict[str, str] | None:
+    """The task's physics presets (name -> written-out options, ``""`` the MJCF's own), ``{}``
+    for a task whose ``physics`` setting has no preset table, None for one without it."""
+    s = spec(name)
+    if not any(f.name == "physics" for f in dataclasses.fields(s.task_config)):
+        return None
+    return dict(getattr(importlib.import_module(s.task.__module__), "PHYSICS", {}))
+
+
+def written_physics(name: str, physics: str) -> str | None:
+    """The written-out options (``KEY=VALUE,...``; ``""``: the MJCF's own) that the task's
+    ``physics`` setting stands for now: a preset's from the task's table, written-out options
+    as given; None for a task without the setting. A bad setting raises ``ValueError``."""
+    from envs import physics as envs_physics
+
+    presets = physics_presets(name)
+    if presets is None:
+        return None
+    envs_physics.resolve(physics, presets)
+    return presets.get(physics, physics)
+
+
+def physics_setting(name: str, physics: str, options: str) -> str:
+    """``physics`` where it still stands for ``options`` (written-out), else the first preset
+    that does, else ``options`` itself: how a saved run keeps the physics it was trained on
+    after a preset's meaning changed."""
+    from envs import physics as envs_physics
+
+    presets = physics_presets(name) or {}
+    want = envs_physics.parse(options)
+    try:
+        if envs_physics.resolve(physics, presets) == want:
+            return physics
+    except ValueError:
+        pass
+    return next((k for k, v in presets.items() if envs_physics.parse(v) == want), options)
+
+
 def make(name: str, *, neb: bool = True, tank: Any = None, **overrides) -> Env:
     """Build a registered task, NEB-wrapped unless ``neb=False``."""
     s = spec(name)

@@ -13,7 +13,7 @@ import pytest
 from shared_programs import jit_tank_traced
 
 import envs
-from envs.halfcheetah import OBSERVATION_NAMES, HalfCheetah
+from envs.halfcheetah import OBSERVATION_NAMES, HalfCheetah, HalfCheetahConfig
 from nebjax.tank import TankConfig
 
 # MJX runs in float32; through the contacts its trajectory departs from MuJoCo C's float64
@@ -88,14 +88,16 @@ def test_parity_with_gymnasium_halfcheetah_v5_in_mujoco_c():
     assert abs(states[-1][0][0] - qpos0[0]) > 0.01  # the torso moved along x
 
 
-def test_fewer_solver_iterations_keep_mujoco_c_on_gymnasiums_trajectory():
-    """This model's 4 (line search: 8) solver iterations against gym's 100 (50), both in
-    MuJoCo C float64: the same trajectory to 1e-6 over 20 control steps with contacts."""
+@pytest.mark.parametrize("physics, solver", [("mjcf", (4, 8)), ("default", (4, 4))])
+def test_fewer_solver_iterations_keep_mujoco_c_on_gymnasiums_trajectory(physics, solver):
+    """The MJCF's 4 (line search: 8) solver iterations, and the default's 4 of 4, against
+    gym's 100 (50), both in MuJoCo C float64: the same trajectory to 1e-6 over 20 control
+    steps with contacts."""
     actions = np.random.default_rng(1).uniform(-1, 1, (PARITY_STEPS, 6))
     (qpos0, qvel0), states, contacts, _ = _gym_trajectory(5, actions)
     assert contacts > 0
-    m = HalfCheetah().mj_model
-    assert (m.opt.iterations, m.opt.ls_iterations) == (4, 8)
+    m = HalfCheetah(HalfCheetahConfig(physics=physics)).mj_model
+    assert (m.opt.iterations, m.opt.ls_iterations) == solver
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:] = qpos0, qvel0
     for a, (qpos, qvel) in zip(actions, states, strict=True):

@@ -193,6 +193,42 @@ def test_an_old_runs_config_keeps_the_physics_it_was_trained_on(tmp_path):
         envs.make(name, physics="mjcf")
 
 
+def test_a_run_keeps_the_physics_it_recorded_when_a_preset_changes(tmp_path, monkeypatch):
+    """config.json records the written-out options each physics setting stood for; read
+    back after a preset's meaning changed, the run keeps them (through a preset that still
+    stands for them, or the options themselves), and a config from before the record reads
+    halfcheetah's ``default`` as the MJCF's options it meant then."""
+    import json
+
+    import envs.reacher2d as reacher
+    from train import api
+    from train.result import read_config
+
+    cfg = api.config("reacher2d", "accelerator", task={"physics": "fast"})
+    record = cfg.record()
+    assert record["physics"] == {
+        "env": reacher.PHYSICS["fast"],
+        "eval": reacher.PHYSICS[cfg.train.eval_physics],
+    }
+    (tmp_path / "config.json").write_text(json.dumps(record))
+    assert read_config(str(tmp_path))["env"]["physics"] == "fast"  # nothing changed
+
+    presets = {**reacher.PHYSICS, "fast": "iterations=1,ls_iterations=4"}
+    monkeypatch.setattr(reacher, "PHYSICS", presets)
+    saved = read_config(str(tmp_path))
+    assert saved["env"]["physics"] == record["physics"]["env"]  # no preset stands for it now
+    assert saved["train"]["eval_physics"] == cfg.train.eval_physics  # unchanged preset
+    presets["quick"] = record["physics"]["env"]
+    assert read_config(str(tmp_path))["env"]["physics"] == "quick"
+
+    old = {"train": {"env": "halfcheetah"}, "env": {"physics": "default"}}
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    assert read_config(str(tmp_path))["env"]["physics"] == "mjcf"
+    assert api.recorded_physics("halfcheetah", {})["env"] != envs.written_physics(
+        "halfcheetah", "mjcf"
+    )
+
+
 @pytest.mark.parametrize("env_name", ["reacher2d", "arm1d_push"])
 def test_a_kinematics_only_reset_steps_as_a_forward_computed_one(env_name):
     """pipeline_init computes kinematics only; the next steps equal those from a fully

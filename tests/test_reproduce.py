@@ -84,7 +84,7 @@ def _fig62_study(folder) -> str:
 
     flags = reproduce.BUDGETS["full"]["fig6.2"]
     args = early_stopping._parser().parse_args(["--out", str(folder), *flags])
-    config = {k: v for k, v in vars(args).items() if k not in early_stopping._NOT_CONFIG}
+    config = early_stopping.study_config(args)
     device = {"device": "NVIDIA H200", "slug": "h200", "platform": "gpu", "device_count": 1}
     steps = [0, args.total_steps // 2, args.total_steps]
     rng = np.random.default_rng(0)

@@ -195,6 +195,20 @@ def test_early_stopping_resume_keeps_the_settings_already_measured(tmp_path, mon
     with pytest.raises(SystemExit):
         early_stopping.main([*argv, "--resume", "--seed", "7"])
     assert "--seed 0 (now 7)" in capsys.readouterr().err
+    # The config records the physics' written-out options; one written before it did
+    # trained on what halfcheetah's default meant then, the MJCF's 4 / 8: not today's.
+    import envs
+
+    assert doc["config"]["physics"] == envs.written_physics("halfcheetah", "default")
+    del doc["config"]["physics"]
+    (tmp_path / "early_stopping.json").write_text(json.dumps(doc))
+    with pytest.raises(SystemExit):
+        early_stopping.main([*argv, "--resume"])
+    assert "--physics ''" in capsys.readouterr().err
+    assert early_stopping.main([*argv, "--resume", "--physics", "mjcf"]) == 0
+    with pytest.raises(SystemExit):
+        early_stopping.main([*argv, "--physics", "nope"])
+    assert "--physics: physics 'nope'" in capsys.readouterr().err
 
 
 def test_early_stopping_merge_joins_settings_run_side_by_side(tmp_path, monkeypatch, capsys):

@@ -73,14 +73,41 @@ class RunConfig:
     notes: tuple[str, ...] = ()  # how the step intervals were fitted to the run
 
     def record(self) -> dict:
-        """What ``config.json`` holds."""
-        return {
+        """What ``config.json`` holds. Its ``physics`` group holds the written-out options
+        (``envs.written_physics``) that the run's training and evaluation physics stood for
+        when it was written, so that a preset whose meaning changes later still resumes and
+        evaluates the run on the physics it was trained on (:func:`train.result.read_config`)."""
+        out = {
             "train": dataclasses.asdict(self.train),
             "learner": dataclasses.asdict(self.learner),
             "tank": self.tank,
             "env": self.env,
             "recipe": self.recipe,
         }
+        physics = recorded_physics(self.train.env, self.env, self.train.eval_physics)
+        if physics:
+            out["physics"] = physics
+        return out
+
+
+def recorded_physics(env_name: str, env: dict, eval_physics: str = "") -> dict:
+    """``config.json``'s ``physics`` group: the written-out options of the training physics
+    (``env``) and, where set, of the evaluation's (``eval``); empty for a task without the
+    setting."""
+    import envs
+
+    try:
+        default = next(
+            f.default
+            for f in dataclasses.fields(envs.spec(env_name).task_config)
+            if f.name == "physics"
+        )
+    except (StopIteration, ValueError):
+        return {}
+    out = {"env": envs.written_physics(env_name, env.get("physics", default))}
+    if eval_physics:
+        out["eval"] = envs.written_physics(env_name, eval_physics)
+    return out
 
 
 def config(

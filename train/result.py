@@ -89,12 +89,37 @@ def read_config(run_dir: str) -> dict:
 
 
 def with_saved_physics(config: dict) -> dict:
-    """A saved config whose ``env`` has no ``physics`` comes from before the setting existed,
-    when every task ran its MJCF's own options: it gets ``physics: "mjcf"``, so that a
-    resumed or evaluated old run keeps the physics it was trained on."""
-    env, name = config.get("env"), config.get("train", {}).get("env")
-    if isinstance(env, dict) and "physics" not in env and name and _has_physics(name):
-        config["env"] = {**env, "physics": "mjcf"}
+    """The saved config with the physics its run was trained and evaluated on, so that a
+    resumed or evaluated run keeps them after a preset's meaning changed.
+
+    Its ``physics`` group (the written-out options each setting stood for,
+    :meth:`train.api.RunConfig.record`) decides: a setting whose preset now stands for other
+    options becomes a preset that stands for the recorded ones, or the options themselves
+    (``envs.physics_setting``). A config without the group comes from before it existed:
+    its presets are read as they meant then (``envs.registry.PHYSICS_BEFORE_RECORDED``), and
+    an ``env`` without ``physics`` (from before the setting existed, when every task ran its
+    MJCF's own options) gets ``physics: "mjcf"``."""
+    import envs
+    from envs.registry import PHYSICS_BEFORE_RECORDED
+
+    env, train = config.get("env"), config.get("train", {})
+    name = train.get("env") if isinstance(train, dict) else None
+    if not (isinstance(env, dict) and name and _has_physics(name)):
+        return config
+    env = {**env}
+    if "physics" not in env:
+        env["physics"] = "mjcf"
+    recorded = config.get("physics")
+    settings = [("env", env, "physics"), ("eval", train, "eval_physics")]
+    for key, group, field in settings:
+        value = group.get(field)
+        if not isinstance(value, str) or (field == "eval_physics" and not value):
+            continue
+        if isinstance(recorded, dict) and isinstance(recorded.get(key), str):
+            group[field] = envs.physics_setting(name, value, recorded[key])
+        elif not isinstance(recorded, dict):
+            group[field] = PHYSICS_BEFORE_RECORDED.get(name, {}).get(value, value)
+    config["env"] = env
     return config
 
 

@@ -16,7 +16,6 @@ progress alone.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from collections.abc import Callable
 
@@ -37,8 +36,12 @@ def check_teacher(run_dir: str, env: str) -> dict:
     path = os.path.join(run_dir, "config.json")
     if not os.path.exists(path):
         raise ValueError(f"--teacher {run_dir}: no config.json there (not a run dir)")
-    with open(path) as f:
-        saved = json.load(f)
+    from train.result import read_config
+
+    try:
+        saved = read_config(run_dir)  # with the physics it was trained on
+    except ValueError as e:
+        raise ValueError(f"--teacher {e}") from None
     if saved["train"]["env"] != env:
         raise ValueError(
             f"--teacher {run_dir}: trained on {saved['train']['env']!r}, not on --env {env!r}"
