@@ -169,11 +169,11 @@ def written_physics(name: str, physics: str) -> str | None:
 def physics_setting(name: str, physics: str, options: str) -> str:
     """``physics`` where it still stands for ``options`` (written-out), else the first preset
     that does, else ``options`` itself: how a saved run keeps the physics it was trained on
-    after a preset's meaning changed."""
+    after a preset's meaning changed. ``options`` that are not options raise ``ValueError``."""
     from envs import physics as envs_physics
 
     presets = physics_presets(name) or {}
-    want = envs_physics.parse(options)
+    want = envs_physics.parse(options)  # a ValueError names what is not an option
     try:
         if envs_physics.resolve(physics, presets) == want:
             return physics

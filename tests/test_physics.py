@@ -221,6 +221,11 @@ def test_a_run_keeps_the_physics_it_recorded_when_a_preset_changes(tmp_path, mon
     presets["quick"] = record["physics"]["env"]
     assert read_config(str(tmp_path))["env"]["physics"] == "quick"
 
+    damaged = {**record, "physics": {"env": "iterations=two"}}
+    (tmp_path / "config.json").write_text(json.dumps(damaged))
+    with pytest.raises(ValueError, match="config.json: its physics record: .*iterations"):
+        read_config(str(tmp_path))
+
     old = {"train": {"env": "halfcheetah"}, "env": {"physics": "default"}}
     (tmp_path / "config.json").write_text(json.dumps(old))
     assert read_config(str(tmp_path))["env"]["physics"] == "mjcf"

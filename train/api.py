@@ -93,7 +93,8 @@ class RunConfig:
 def recorded_physics(env_name: str, env: dict, eval_physics: str = "") -> dict:
     """``config.json``'s ``physics`` group: the written-out options of the training physics
     (``env``) and, where set, of the evaluation's (``eval``); empty for a task without the
-    setting."""
+    setting or whose presets are not nebjax's table (a task of one's own may keep its
+    own)."""
     import envs
 
     try:
@@ -102,11 +103,11 @@ def recorded_physics(env_name: str, env: dict, eval_physics: str = "") -> dict:
             for f in dataclasses.fields(envs.spec(env_name).task_config)
             if f.name == "physics"
         )
+        out = {"env": envs.written_physics(env_name, env.get("physics", default))}
+        if eval_physics:
+            out["eval"] = envs.written_physics(env_name, eval_physics)
     except (StopIteration, ValueError):
         return {}
-    out = {"env": envs.written_physics(env_name, env.get("physics", default))}
-    if eval_physics:
-        out["eval"] = envs.written_physics(env_name, eval_physics)
     return out
 
 

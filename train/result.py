@@ -85,7 +85,12 @@ def read_config(run_dir: str) -> dict:
     groups = ("train", "learner", "tank", "env")
     if not isinstance(config, dict) or not all(isinstance(config.get(g, {}), dict) for g in groups):
         raise ValueError(f"{path} is not a run's config (its train, learner, tank, env groups)")
-    return with_saved_physics(config)
+    try:
+        return with_saved_physics(config)
+    except ValueError as e:
+        raise ValueError(
+            f"{path}: its physics record: {e}: the file was edited or damaged"
+        ) from None
 
 
 def with_saved_physics(config: dict) -> dict:
