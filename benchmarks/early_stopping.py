@@ -336,11 +336,10 @@ def _physics_before(env_name: str) -> str | None:
     """The written-out options of ``env_name``'s ``default`` physics before study configs
     recorded them (``envs.registry.PHYSICS_BEFORE_RECORDED``)."""
     import envs
-    from envs.registry import PHYSICS_BEFORE_RECORDED
+    from envs.registry import physics_before_recorded
 
     try:
-        preset = PHYSICS_BEFORE_RECORDED.get(env_name, {}).get("default", "default")
-        return envs.written_physics(env_name, preset)
+        return envs.written_physics(env_name, physics_before_recorded(env_name, "default"))
     except ValueError:
         return None
 

@@ -144,6 +144,11 @@ def task_config(name: str, **overrides) -> Any:
 PHYSICS_BEFORE_RECORDED: dict[str, dict[str, str]] = {"halfcheetah": {"default": "mjcf"}}
 
 
+def physics_before_recorded(name: str, physics: str) -> str:
+    """The preset that ``physics``, saved before configs recorded options, stands for now."""
+    return PHYSICS_BEFORE_RECORDED.get(name, {}).get(physics, physics)
+
+
 def physics_presets(name: str) -> dict[str, str] | None:
     """The task's physics presets (name -> written-out options, ``""`` the MJCF's own), ``{}``
     for a task whose ``physics`` setting has no preset table, None for one without it."""

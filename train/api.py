@@ -98,15 +98,13 @@ def recorded_physics(env_name: str, env: dict, eval_physics: str = "") -> dict:
     import envs
 
     try:
-        default = next(
-            f.default
-            for f in dataclasses.fields(envs.spec(env_name).task_config)
-            if f.name == "physics"
-        )
-        out = {"env": envs.written_physics(env_name, env.get("physics", default))}
+        physics = getattr(envs.task_config(env_name, **env), "physics", None)
+        if physics is None:
+            return {}
+        out = {"env": envs.written_physics(env_name, physics)}
         if eval_physics:
             out["eval"] = envs.written_physics(env_name, eval_physics)
-    except (StopIteration, ValueError):
+    except ValueError:
         return {}
     return out
 

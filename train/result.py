@@ -105,7 +105,7 @@ def with_saved_physics(config: dict) -> dict:
     an ``env`` without ``physics`` (from before the setting existed, when every task ran its
     MJCF's own options) gets ``physics: "mjcf"``."""
     import envs
-    from envs.registry import PHYSICS_BEFORE_RECORDED
+    from envs.registry import physics_before_recorded
 
     env, train = config.get("env"), config.get("train", {})
     name = train.get("env") if isinstance(train, dict) else None
@@ -123,22 +123,19 @@ def with_saved_physics(config: dict) -> dict:
         if isinstance(recorded, dict) and isinstance(recorded.get(key), str):
             group[field] = envs.physics_setting(name, value, recorded[key])
         elif not isinstance(recorded, dict):
-            group[field] = PHYSICS_BEFORE_RECORDED.get(name, {}).get(value, value)
+            group[field] = physics_before_recorded(name, value)
     config["env"] = env
     return config
 
 
 def _has_physics(env_name: str) -> bool:
     """Whether the task's settings have ``physics`` (a task of one's own may not)."""
-    import dataclasses
-
     import envs
 
     try:
-        fields = dataclasses.fields(envs.spec(env_name).task_config)
+        return envs.physics_presets(env_name) is not None
     except ValueError:
         return False  # an unknown env is named where the run is built
-    return any(f.name == "physics" for f in fields)
 
 
 def has_checkpoint(run_dir: str) -> bool:
