@@ -207,8 +207,9 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       tail -12 "$out/imports.txt" ;;
     overlap)  # JAX's backend started in a thread beside the imports, against after them
       timeout 150 $py -m benchmarks.backend_overlap --repeats 3 --out "$out/backend-overlap.json" ;;
-    split)  # the chunk's compile against its two halves' (collect, learn) side by side
-      for mode in chunk halves; do
+    split)  # the chunk's compile against its two halves' (collect, learn) side by side;
+      # SPLIT_MODES="chunk" times the chunk alone
+      for mode in ${SPLIT_MODES:-chunk halves}; do
         timeout 150 $py -m benchmarks.split_compile --mode $mode --env reacher2d --out "$out/split-compile.json"
       done ;;
     cachewrite)  # what writing the chunk's executable into the compilation cache costs, with
