@@ -485,6 +485,119 @@ def test_twin_critics_regress_on_the_minimum_of_their_targets():
     assert np.isfinite(losses["loss/critic"]) and np.isfinite(losses["loss/actor"])
 
 
+def _c51_reference(probs, shift, discount, v_min, v_max):
+    """C51's projection written as a loop over atoms (Bellemare et al. 2017, Algorithm 1)."""
+    atoms = probs.shape[1]
+    z = np.linspace(v_min, v_max, atoms)
+    dz = (v_max - v_min) / (atoms - 1)
+    out = np.zeros_like(probs, dtype=np.float64)
+    for b in range(probs.shape[0]):
+        for j in range(atoms):
+            tz = min(max(shift[b] + discount[b] * z[j], v_min), v_max)
+            pos = (tz - v_min) / dz
+            lo, hi = int(np.floor(pos)), int(np.ceil(pos))
+            if lo == hi:
+                out[b, lo] += probs[b, j]
+            else:
+                out[b, lo] += probs[b, j] * (hi - pos)
+                out[b, hi] += probs[b, j] * (pos - lo)
+    return out
+
+
+def _random_batch(key, n=16, obs=6, act=2):
+    k = jax.random.split(key, 4)
+    return Transition(
+        obs=jax.random.normal(k[0], (n, obs)),
+        action=jax.random.uniform(k[1], (n, act), minval=-1, maxval=1),
+        reward=3 * jax.random.normal(k[2], (n,)),
+        next_obs=jax.random.normal(k[3], (n, obs)),
+        terminated=jnp.zeros(n).at[:4].set(1.0),
+    )
+
+
+def test_distributional_projection_is_c51s_and_keeps_the_mass():
+    ddpg = DDPG(LearnerConfig(critic_atoms=11, critic_v_min=-5.0, critic_v_max=5.0, **SMALL), 6, 2)
+    k = jax.random.split(jax.random.PRNGKey(3), 3)
+    probs = jax.nn.softmax(jax.random.normal(k[0], (32, 11)), -1)
+    shift = 4 * jax.random.normal(k[1], (32,))  # some far enough to clip at either end
+    discount = jax.random.uniform(k[2], (32,), minval=0.0, maxval=1.0).at[:3].set(1.0)
+    shift = shift.at[:3].set(jnp.array([0.0, 1.0, -2.0]))  # exact atoms: lo == hi
+    got = jax.jit(ddpg.project)(probs, shift, discount)
+    want = _c51_reference(
+        np.asarray(probs, np.float64), np.asarray(shift), np.asarray(discount), -5, 5
+    )
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    np.testing.assert_allclose(np.sum(got, -1), 1.0, rtol=1e-5)
+    # A zero shift and a discount of one leave every distribution where it was.
+    np.testing.assert_allclose(ddpg.project(probs, jnp.zeros(32), jnp.ones(32)), probs, atol=1e-6)
+    # Vmapped over runs, as the chunk calls it.
+    many = jax.vmap(ddpg.project)(
+        jnp.stack([probs] * 2), jnp.stack([shift] * 2), jnp.stack([discount] * 2)
+    )
+    np.testing.assert_allclose(many[1], got, atol=1e-6)
+
+
+@pytest.mark.parametrize("twin", [False, True])
+def test_distributional_critic_loss_is_the_cross_entropy_of_the_projected_target(twin):
+    cfg = LearnerConfig(
+        critic_atoms=21, critic_v_min=-10.0, critic_v_max=10.0, twin_critic=twin, gamma=0.9, **SMALL
+    )
+    ddpg = DDPG(cfg, 6, 2)
+    agent = ddpg.init(jax.random.PRNGKey(0))
+    batch = _random_batch(jax.random.PRNGKey(1))
+    logits = ddpg.critic.apply(agent.critic, batch.obs, batch.action)
+    assert logits.shape == ((2, 16, 21) if twin else (16, 21))
+    support = np.linspace(-10, 10, 21)
+    values = np.sum(np.asarray(jax.nn.softmax(logits, -1)) * support, -1)
+    np.testing.assert_allclose(
+        ddpg.values(agent.critic, batch.obs, batch.action), values, rtol=1e-5, atol=1e-5
+    )
+    np.testing.assert_allclose(
+        ddpg.q(agent.critic, batch.obs, batch.action), values.min(0) if twin else values, atol=1e-5
+    )
+    next_logits = ddpg.critic.apply(
+        agent.target_critic, batch.next_obs, ddpg.actor.apply(agent.target_actor, batch.next_obs)
+    )
+    next_p = np.asarray(jax.nn.softmax(next_logits, -1), np.float64)
+    if twin:  # the twin of lower mean, sample by sample
+        means = np.sum(next_p * support, -1)
+        next_p = np.where((means[0] <= means[1])[:, None], next_p[0], next_p[1])
+    discount = 0.9 * (1 - np.asarray(batch.terminated))
+    target = _c51_reference(next_p, np.asarray(batch.reward), discount, -10, 10)
+    log_p = np.asarray(jax.nn.log_softmax(logits, -1), np.float64)
+    want = -np.sum(target * log_p, -1).mean(-1)
+    want = want.sum() if twin else want
+    np.testing.assert_allclose(ddpg.critic_loss(agent.critic, agent, batch), want, rtol=1e-4)
+    agent2, losses = jax.jit(ddpg.update)(agent, batch)
+    assert np.isfinite(losses["loss/critic"]) and np.isfinite(losses["loss/actor"])
+    # The actor ascends the critic's mean: its loss is minus the mean value of its actions.
+    action = ddpg.act(agent2.actor, batch.obs)
+    np.testing.assert_allclose(
+        ddpg.actor_loss(agent2.actor, agent2.critic, batch),
+        -np.mean(ddpg.values(agent2.critic, batch.obs, action)),
+        rtol=1e-5,
+    )
+
+
+def test_distributional_critic_settings_are_checked():
+    with pytest.raises(ValueError, match="critic_atoms"):
+        LearnerConfig(critic_atoms=1)
+    with pytest.raises(ValueError, match="critic_v_min"):
+        LearnerConfig(critic_atoms=51, critic_v_min=5.0, critic_v_max=5.0)
+
+
+def test_a_distributional_learner_trains_through_the_loop():
+    learner = LearnerConfig(batch_size=4, buffer_capacity=64, critic_atoms=11, n_step=2, **SMALL)
+    trainer = Trainer(_tiny(64), learner)
+    ls = trainer.init(jax.random.PRNGKey(0))
+    step = jax.jit(trainer.iteration)
+    for _ in range(4):
+        ls, stats = step(ls)
+    assert float(stats["learning"]) == 1.0 and np.isfinite(float(stats["loss/critic"]))
+    out = jax.jit(trainer.evaluate)(ls.agent.actor, jax.random.PRNGKey(1))
+    assert np.isfinite(float(out["eval/return"]))
+
+
 def test_policy_delay_updates_the_actor_and_targets_once_per_group():
     learner = LearnerConfig(
         batch_size=4, buffer_capacity=64, updates_per_step=6, policy_delay=3, tau=0.1, **SMALL

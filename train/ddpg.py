@@ -56,6 +56,15 @@ class LearnerConfig:
         all update the critic and only the last updates the actor and the targets (on that
         step's minibatch); ``updates_per_step`` must be a multiple of it. 1 updates all
         three every step (Algorithm 1).
+      critic_atoms: 0 for Algorithm 1's critic (one value per pair); at least 2 for a
+        distributional critic (C51, as FastTD3 uses with 101): the critic gives a categorical
+        distribution over ``critic_atoms`` evenly spaced returns from ``critic_v_min`` to
+        ``critic_v_max`` (in scaled reward units), is trained by cross-entropy on the
+        target's distribution shifted by the reward and projected back onto the support,
+        and its value is the distribution's mean. With twin critics the target takes, per
+        sample, the distribution of the twin of lower mean.
+      critic_v_min, critic_v_max: the distributional critic's support; returns outside it
+        are clipped to its ends.
       matmul_precision: how the networks' dense layers compute their float32 dots (the
         physics keeps its own, :class:`envs.base.MjxEnv`): ``"default"`` is JAX's default
         (TensorFloat32 on recent NVIDIA GPUs, float32 on a CPU), or a dot algorithm:
@@ -86,6 +95,9 @@ class LearnerConfig:
     noise_spread: float = 0.0
     policy_delay: int = struct.field(pytree_node=False, default=1)
     matmul_precision: str = struct.field(pytree_node=False, default="default")
+    critic_atoms: int = struct.field(pytree_node=False, default=0)
+    critic_v_min: float = struct.field(pytree_node=False, default=-10.0)
+    critic_v_max: float = struct.field(pytree_node=False, default=10.0)
 
     def __post_init__(self):
         # A copy holding a traced value (one run's value of a --sweep learner.* field, made
@@ -113,6 +125,7 @@ class LearnerConfig:
             "n_step": self.n_step >= 1,
             "noise_spread": 0 <= self.noise_spread <= 1,
             "policy_delay": self.policy_delay >= 1,
+            "critic_atoms": self.critic_atoms == 0 or self.critic_atoms >= 2,
         }
         if self.matmul_precision not in MATMUL_PRECISIONS:
             raise ValueError(
@@ -126,6 +139,11 @@ class LearnerConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"learner.{f.name} must be finite, got {value!r}")
+        if not self.critic_v_min < self.critic_v_max:
+            raise ValueError(
+                f"learner.critic_v_min ({self.critic_v_min!r}) must be below "
+                f"learner.critic_v_max ({self.critic_v_max!r})"
+            )
         if self.updates_per_step % self.policy_delay:
             raise ValueError(
                 f"learner.updates_per_step ({self.updates_per_step}) must be a multiple of "
@@ -169,7 +187,9 @@ class DDPG:
             precision=precision,
         )
         critic = TwinCritic if config.twin_critic else Critic
-        self.critic = critic(config.critic_hidden, config.layer_norm, precision=precision)
+        self.critic = critic(
+            config.critic_hidden, config.layer_norm, precision=precision, atoms=config.critic_atoms
+        )
         self.actor_tx = optax.adam(config.actor_lr)
         self.critic_tx = optax.adam(config.critic_lr)
 
@@ -203,10 +223,40 @@ class DDPG:
     def act(self, actor_params: dict, obs: jax.Array) -> jax.Array:
         return self.actor.apply(actor_params, obs)
 
+    @property
+    def support(self) -> jax.Array:
+        """The distributional critic's returns, ``(critic_atoms,)``."""
+        c = self.config
+        return jnp.linspace(c.critic_v_min, c.critic_v_max, c.critic_atoms)
+
+    def values(self, critic_params: dict, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """The critic's (or each twin's, leading axis 2) value of ``(obs, action)``: the
+        network's output, or a distributional critic's mean."""
+        out = self.critic.apply(critic_params, obs, action)
+        if not self.config.critic_atoms:
+            return out
+        return jnp.sum(jax.nn.softmax(out, axis=-1) * self.support, axis=-1)
+
     def q(self, critic_params: dict, obs: jax.Array, action: jax.Array) -> jax.Array:
         """The critic's value of ``(obs, action)``; with twin critics, their minimum."""
-        q = self.critic.apply(critic_params, obs, action)
+        q = self.values(critic_params, obs, action)
         return jnp.min(q, axis=0) if self.config.twin_critic else q
+
+    def project(self, probs: jax.Array, shift: jax.Array, discount: jax.Array) -> jax.Array:
+        """C51's projection: the distribution ``probs`` (``(batch, atoms)``) of returns ``z``
+        moved to ``shift + discount z`` (each ``(batch,)``), clipped to the support, and its
+        mass split between the two nearest atoms in proportion to nearness."""
+        c = self.config
+        z = self.support
+        moved = jnp.clip(shift[:, None] + discount[:, None] * z, c.critic_v_min, c.critic_v_max)
+        position = jnp.clip((moved - c.critic_v_min) / (z[1] - z[0]), 0, c.critic_atoms - 1)
+        lower = jnp.floor(position)  # position in atom units, (batch, atoms)
+        frac = position - lower  # in [0, 1]; 0 at the top atom, so nothing lands past it
+        lower = lower.astype(jnp.int32)
+        upper = jnp.minimum(lower + 1, c.critic_atoms - 1)
+        rows = jnp.broadcast_to(jnp.arange(probs.shape[0])[:, None], lower.shape)
+        out = jnp.zeros_like(probs).at[rows, lower].add(probs * (1.0 - frac))
+        return out.at[rows, upper].add(probs * frac)
 
     def critic_loss(
         self,
@@ -221,17 +271,34 @@ class DDPG:
         c = self.config
         discount = c.gamma if discount is None else discount
         next_action = self.actor.apply(agent.target_actor, batch.next_obs)
+        if c.critic_atoms:
+            return self._distributional_loss(critic_params, agent, batch, discount, next_action)
         next_q = self.q(agent.target_critic, batch.next_obs, next_action)
         target = c.reward_scale * batch.reward + discount * (1.0 - batch.terminated) * next_q
         q = self.critic.apply(critic_params, batch.obs, batch.action)
         error = jnp.square(jax.lax.stop_gradient(target) - q)
         return jnp.sum(jnp.mean(error, axis=-1)) if c.twin_critic else jnp.mean(error)
 
+    def _distributional_loss(self, critic_params, agent, batch, discount, next_action):
+        """Cross-entropy of the critic's distribution against the target's, shifted by the
+        scaled reward, discounted and projected (:meth:`project`); summed over twins."""
+        c = self.config
+        logits = self.critic.apply(agent.target_critic, batch.next_obs, next_action)
+        probs = jax.nn.softmax(logits, axis=-1)
+        if c.twin_critic:  # per sample, the twin whose mean is lower
+            means = jnp.sum(probs * self.support, axis=-1)  # (2, batch)
+            probs = jnp.where((means[0] <= means[1])[:, None], probs[0], probs[1])
+        discount = jnp.broadcast_to(discount, batch.reward.shape) * (1.0 - batch.terminated)
+        target = self.project(probs, c.reward_scale * batch.reward, discount)
+        log_p = jax.nn.log_softmax(self.critic.apply(critic_params, batch.obs, batch.action))
+        loss = -jnp.sum(jax.lax.stop_gradient(target) * log_p, axis=-1)
+        return jnp.sum(jnp.mean(loss, axis=-1)) if c.twin_critic else jnp.mean(loss)
+
     def actor_loss(self, actor_params: dict, critic_params: dict, batch: Transition) -> jax.Array:
         """``-mean q(S, pi(S))``: ascending the deterministic policy gradient (twin
         critics: their mean)."""
         action = self.actor.apply(actor_params, batch.obs)
-        return -jnp.mean(self.critic.apply(critic_params, batch.obs, action))
+        return -jnp.mean(self.values(critic_params, batch.obs, action))
 
     def update_critic(
         self, agent: AgentState, batch: Transition, discount: jax.Array | None = None

@@ -50,16 +50,20 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Action value ``q(S, A)``: ReLU hidden layers on the concatenated pair, linear output;
     ``layer_norm`` normalises each hidden layer before its ReLU; ``precision`` as
-    :class:`Actor`'s."""
+    :class:`Actor`'s. With ``atoms`` > 0 the output is ``(..., atoms)`` logits of a
+    categorical value distribution instead of one value (:class:`train.ddpg.DDPG`)."""
 
     hidden: Sequence[int] = (400, 300)
     layer_norm: bool = False
     precision: str | None = None
+    atoms: int = 0
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         pair = jnp.concatenate([obs, action], axis=-1)
         x = _hidden(pair, self.hidden, self.layer_norm, self.precision)
+        if self.atoms:
+            return nn.Dense(self.atoms, precision=self.precision)(x)
         return nn.Dense(1, precision=self.precision)(x)[..., 0]
 
 
@@ -70,6 +74,7 @@ class TwinCritic(nn.Module):
     hidden: Sequence[int] = (400, 300)
     layer_norm: bool = False
     precision: str | None = None
+    atoms: int = 0
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -80,4 +85,4 @@ class TwinCritic(nn.Module):
             in_axes=None,
             axis_size=2,
         )
-        return twins(self.hidden, self.layer_norm, self.precision)(obs, action)
+        return twins(self.hidden, self.layer_norm, self.precision, self.atoms)(obs, action)
