@@ -13,9 +13,32 @@ import glob
 import math
 import os
 import struct
+import sys
 
-from tensorboardX import SummaryWriter
-from tensorboardX.proto import event_pb2
+
+def _import_tensorboardx():
+    """tensorboardX, imported without PyTorch.
+
+    tensorboardX's writer tries ``import torch`` at import time, only so that it can accept
+    torch tensors, which nothing here passes. Where PyTorch is installed that import costs
+    seconds (1.0-1.4 s for the CPU build on a 2-core machine; more where it loads CUDA), on
+    the way to a run's first row. Unless the process has imported torch already, torch is
+    marked absent while tensorboardX imports, then unmarked: ``import torch`` later works
+    as ever.
+    """
+    if "torch" in sys.modules:
+        import tensorboardX
+    else:
+        sys.modules["torch"] = None  # ``import torch`` raises ImportError meanwhile
+        try:
+            import tensorboardX
+        finally:
+            del sys.modules["torch"]
+    return tensorboardX
+
+
+SummaryWriter = _import_tensorboardx().SummaryWriter
+from tensorboardX.proto import event_pb2  # noqa: E402 (after the import above)
 
 # Row entries that are bookkeeping, not curves.
 SKIP = ("step", "stopped_by", "solved_wall_time")
