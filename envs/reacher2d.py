@@ -46,18 +46,21 @@ from envs.base import MjxEnv, load_asset
 # "default" is the fastest solver setting found within the parity budget (largest joint-angle
 # error at most 1e-3 rad over 50 random control steps against MuJoCo C in float64 with
 # "exact", MuJoCo's default solver settings); "mjcf" the MJCF's own <option> (16 iterations
-# of 16 line-search steps); "fast" two iterations of four, beyond the budget, for training
-# only: its actors are judged on "default" (TrainConfig.eval_physics).
+# of 16 line-search steps); "fast" two iterations of four and "fastest" one of four, beyond
+# the budget, for training only: their actors are judged on "default"
+# (TrainConfig.eval_physics). "fastest" is the accelerator recipe's training physics.
 PHYSICS = {
     "default": "iterations=5,ls_iterations=4",
     "mjcf": "",
     "fast": "iterations=2,ls_iterations=4",
+    "fastest": "iterations=1,ls_iterations=4",
     "exact": envs_physics.EXACT,
 }
 
 # The parity budget of "default": the largest hinge-joint angle error (rad) of MJX in float32
 # against MuJoCo C in float64 with "exact", within the first N random control steps (N: the
-# key). Measured on the CPU: 2.9e-5 rad at 50 steps; 4 iterations give 1.2e-3, "fast" 2.4e-2.
+# key). Measured on the CPU: 2.9e-5 rad at 50 steps; 4 iterations give 1.2e-3, "fast" 2.4e-2,
+# "fastest" 0.18 (benchmarks/results/physics-cpu-2core/reacher2d.json).
 PARITY_BUDGET = {50: 1e-3}
 
 OBSERVATION_NAMES = (

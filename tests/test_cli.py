@@ -42,7 +42,7 @@ def test_train_help_lists_every_flag_with_default_and_description(capsys):
             assert description.strip(), f"--{prefix}{f.name} has no description"
     # Defaults are the env's: the recipe's learner values and the experiment's tank preset.
     assert "--num_envs 1024 (recipe)" in text and "--learner.actor_lr 0.001 (recipe)" in text
-    assert "--env.physics fast (recipe)" in text and "--eval_physics default (recipe)" in text
+    assert "--env.physics fastest (recipe)" in text and "--eval_physics default (recipe)" in text
     assert "--tank.e0 7.0 " in text and "--env.num_obstacles 0 " in text
 
 

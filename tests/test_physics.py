@@ -154,13 +154,13 @@ def test_the_recipe_trains_fast_and_evaluates_on_the_budgeted_physics():
     train, learner, tank, env, _ = resolve_train_flags(
         ["--env", "reacher2d", "--num_envs", "8", "--total_steps", "80"], None, "accelerator"
     )
-    assert env == {"physics": "fast"} and train["eval_physics"] == "default"
+    assert env == {"physics": "fastest"} and train["eval_physics"] == "default"
     # Where nothing chose the physics, the run still records it.
     assert resolve_train_flags(["--env", "reacher2d"], None, "thesis")[3] == {"physics": "default"}
     learner.update(batch_size=8, buffer_capacity=80)
     tc, lc = build_configs(train, learner, tank, env)
     trainer = Trainer(tc, lc, env_overrides=env)
-    assert trainer.neb_env.unwrapped.mj_model.opt.iterations == 2
+    assert trainer.neb_env.unwrapped.mj_model.opt.iterations == 1
     assert trainer.eval_env.unwrapped.mj_model.opt.iterations == 5
     # The CPU form trains and evaluates on the budgeted "default" alike.
     train, _, _, env, _ = resolve_train_flags(["--env", "reacher2d"], None, "cpu")

@@ -52,8 +52,10 @@ class Recipe:
 # reacher's accelerator form, docs/environments.md (Experiment 2) for the arm's, and
 # docs/training.md for the reacher's CPU form and the thesis's own training.
 RECIPES: dict[str, Recipe] = {
-    # 8 x 8,192 gradient steps per iteration of 1024 envs on the "fast" physics, judged on the
-    # budgeted "default": 3 of 3 seeds by 4.1M steps on an H100, where 2 x 32,768 had not.
+    # 8 x 8,192 gradient steps per iteration of 1024 envs, judged on the budgeted "default":
+    # 3 of 3 seeds by 4.1M steps on an H100, where 2 x 32,768 had not. Trained on "fastest"
+    # (one solver iteration): 5 of 5 seeds by 3.58M steps with rows 22% cheaper than on "fast",
+    # which had solved none of 5 by 3.28M on the same H100 (docs/fast.md).
     # Evaluations (about 1 s each) start at 2.048M steps: no recorded run passed before 3.07M.
     "reacher2d": Recipe(
         train={
@@ -83,7 +85,7 @@ RECIPES: dict[str, Recipe] = {
             "noise_spread": 0.5,
             "buffer_capacity": 1_024_000,
         },
-        env={"physics": "fast"},
+        env={"physics": "fastest"},
     ),
     # Table 4.2 with batch 512 adapted to many envs (2,000 iterations of 32 x 512): the Table
     # 5.2 study trains in 440 s on an H100, 67% [46%, 88%] eval success at the end.
