@@ -92,10 +92,11 @@ BUDGETS = {
     },
     # The seed counts the committed reports and studies ran with (3 reacher seeds, 4 for
     # Fig. 4.10, 4 per K, 8 per Fig. 6.2 setting), and the physics: ``--reuse`` of those
-    # studies needs it. Fig. 6.2's ran on halfcheetah's MJCF options, its default then.
+    # studies needs it. Fig. 6.2's ran on halfcheetah's MJCF options, its default then; the
+    # reacher's trained on "fast", the accelerator recipe's training physics then.
     "seeds3": {
-        "reacher": ["--seeds", "3"],
-        "power": ["--seeds", "4", "--total_steps", "4096000"],
+        "reacher": ["--seeds", "3", "--env.physics", "fast"],
+        "power": ["--seeds", "4", "--total_steps", "4096000", "--env.physics", "fast"],
         "eval_episodes": 1000,
         "power_episodes": 256,
         "video": (480, 360),
