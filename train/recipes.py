@@ -54,8 +54,9 @@ class Recipe:
 RECIPES: dict[str, Recipe] = {
     # 8 x 8,192 gradient steps per iteration of 1024 envs, judged on the budgeted "default":
     # 3 of 3 seeds by 4.1M steps on an H100, where 2 x 32,768 had not. Trained on "fastest"
-    # (one solver iteration): 5 of 5 seeds by 3.58M steps with rows 22% cheaper than on "fast",
-    # which had solved none of 5 by 3.28M on the same H100 (docs/fast.md).
+    # (one solver iteration): 5 of 5 seeds in one program by 3.58M steps, its rows 10% cheaper
+    # than on "fast" (22% in a one-seed run), which had solved none of 5 by 3.28M on the same
+    # H100 (docs/fast.md).
     # Evaluations (about 1 s each) start at 2.048M steps: no recorded run passed before 3.07M.
     "reacher2d": Recipe(
         train={

@@ -21,7 +21,7 @@ def _import_tensorboardx():
 
     tensorboardX's writer tries ``import torch`` at import time, only so that it can accept
     torch tensors, which nothing here passes. Where PyTorch is installed that import costs
-    seconds (1.0-1.4 s for the CPU build on a 2-core machine; more where it loads CUDA), on
+    seconds (1.0-1.4 s for the CPU build on a 2-core machine; a CUDA build likely more), on
     the way to a run's first row. Unless the process has imported torch already, torch is
     marked absent while tensorboardX imports, then unmarked: ``import torch`` later works
     as ever.
