@@ -36,6 +36,10 @@ def run_record(metrics_path: str) -> dict:
         # seconds per logged row of ``steps_per_row`` env steps, training only (no evaluation)
         "row_seconds_median": round(float(np.median([r["chunk_seconds"] for r in rows[1:]])), 3),
         "steps_per_row": rows[0]["step"],
+        # each evaluation's seconds after its row, a wait for the evaluation's compile included
+        "eval_seconds": [
+            round(r["eval_wall_time"] - r["wall_time"], 2) for r in rows if "eval_wall_time" in r
+        ],
     }
     startup = metrics_path.replace(".jsonl", "-startup.json")
     if os.path.exists(startup):

@@ -68,7 +68,7 @@ def test_run_refuses_a_used_folder_before_writing(tmp_path):
     assert os.listdir(tmp_path) == ["config.json"]
 
 
-def test_evaluations_start_at_eval_from_then_follow_eval_every():
+def test_evaluations_start_at_eval_from_then_follow_eval_every(tmp_path):
     import toy_env
 
     schedule = {"num_envs": 4, "total_steps": 64, "log_every": 8, "eval_every": 16}
@@ -78,8 +78,13 @@ def test_evaluations_start_at_eval_from_then_follow_eval_every():
         train={**schedule, "eval_from": 24, "eval_envs": 2, "checkpoint_every": 0},
         learner=small,
     )
-    result = train.run(cfg, verbose=False)
+    result = train.run(cfg, out=str(tmp_path / "run"), verbose=False)
     assert [r["step"] for r in result.metrics if "eval/return" in r] == [24, 40, 56]
+    # startup.json, written again after the first evaluation: its compile and its call.
+    startup = json.load(open(tmp_path / "run" / "startup.json"))
+    assert startup["first_row"] <= startup["first_eval_started"] <= startup["first_eval_done"]
+    assert startup["first_chunk_started"] <= startup["eval_compile_started"]
+    assert startup["eval_compile_started"] <= startup["eval_compiled"] <= startup["first_eval_done"]
     plain = dataclasses.replace(cfg.train, eval_from=0)
     assert [s for s in range(8, 65, 8) if plain.evaluates_at(s)] == [16, 32, 48, 64]
     # A recipe's start that the run does not reach moves to the run's end; off with evaluation.

@@ -36,7 +36,8 @@ def test_target_summary_reads_each_seed_and_states_its_interval(tmp_path):
             {"step": 200, "wall_time": 21.0, "chunk_seconds": 1.0},
             {
                 "step": 300,
-                "wall_time": solved_at,
+                "wall_time": solved_at - 1.5,
+                "eval_wall_time": solved_at,
                 "chunk_seconds": 1.0,
                 "solved_wall_time": [solved_at],
             },
@@ -52,6 +53,7 @@ def test_target_summary_reads_each_seed_and_states_its_interval(tmp_path):
     assert lo < 60.0 < hi
     assert out["runs"]["0"]["steps_to_solve"] == 300
     assert out["runs"]["0"]["row_seconds_median"] == 1.0
+    assert out["runs"]["0"]["eval_seconds"] == [1.5]
     assert out["runs"]["2"] == {
         "time_to_solve_s": 70.0,
         "source": "printed line",

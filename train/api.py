@@ -481,6 +481,7 @@ class _Loop:
         )
         state, start_chunk, self.best = self._restore(programs.init())
         marks = {"state_ready": time.time()}  # the initial state dispatched, or restored
+        self._first_eval, startup = {}, None
         if self.out is not None:
             self._writers(start_chunk * tc.log_every)
         self.programs, self.tracker = (
@@ -503,8 +504,16 @@ class _Loop:
                 rec = write_startup(
                     self.out, self.t_start, self.t_built, programs.timing, t0, first_row, marks
                 )
+                startup = (t0, first_row)
                 if self.verbose:
                     print(startup_line(rec))
+            if startup and self._first_eval:  # again, with the first evaluation and its compile
+                marks.update(self._first_eval)
+                t_chunk, first_row = startup
+                write_startup(
+                    self.out, self.t_start, self.t_built, programs.timing, t_chunk, first_row, marks
+                )
+                startup = None
             stopped_by = self._stop(i, row)
             if stopped_by:
                 row["stopped_by"] = stopped_by
@@ -535,8 +544,11 @@ class _Loop:
             env_steps_per_second=tc.log_every * tc.runs / dt,
         )
         if tc.evaluates_at(steps):
+            t_eval = time.time()
             ev = self.programs.evaluate(state.agent.actor, self.programs.eval_keys, state.sweep)
             ev = jax.device_get(ev)
+            if not self._first_eval:  # this sitting's first: its call and end, for startup.json
+                self._first_eval = {"first_eval_started": t_eval, "first_eval_done": time.time()}
             row.update(
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
@@ -618,7 +630,11 @@ def write_startup(
     their compiles overlap; the first chunk waits for its own. ``marks``: further clock
     times (``time.time()``) by name: the host loop's ``state_ready`` (the initial state
     dispatched, or a checkpoint's restored) and ``loop_ready`` (the run folder's writers
-    and the callbacks started), before ``first_chunk_started``."""
+    and the callbacks started), before ``first_chunk_started``. ``nebjax train`` writes it
+    at the first row, then once more after the run's first evaluation, with that
+    evaluation's compile (``eval_compile_started``, ``eval_compiled``) and its call
+    (``first_eval_started``, ``first_eval_done``): a compile that ends after the call is a
+    wait of the training loop."""
     rec = {"trainer_built": t_built - t_start, "traced": timing.get("traced_at", t_built) - t_start}
     for name in ("init", "chunk", "eval"):
         for part in ("trace", "load", "shapes", "lower", "compile"):
