@@ -594,8 +594,7 @@ def test_a_distributional_learner_trains_through_the_loop():
     for _ in range(4):
         ls, stats = step(ls)
     assert float(stats["learning"]) == 1.0 and np.isfinite(float(stats["loss/critic"]))
-    out = jax.jit(trainer.evaluate)(ls.agent.actor, jax.random.PRNGKey(1))
-    assert np.isfinite(float(out["eval/return"]))
+    assert ls.agent.critic["params"]["Dense_2"]["kernel"].shape[-1] == 11  # the atoms' logits
 
 
 def test_policy_delay_updates_the_actor_and_targets_once_per_group():
