@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -481,7 +482,7 @@ class _Loop:
         )
         state, start_chunk, self.best = self._restore(programs.init())
         marks = {"state_ready": time.time()}  # the initial state dispatched, or restored
-        self._first_eval, startup = {}, None
+        self._marks, record = marks, None  # the first evaluation adds its call to the marks
         if self.out is not None:
             self._writers(start_chunk * tc.log_every)
         self.programs, self.tracker = (
@@ -501,19 +502,16 @@ class _Loop:
             state, row = self._chunk(state, i)
             if i == start_chunk and self.out is not None:
                 first_row = time.time() - self.t_start
-                rec = write_startup(
-                    self.out, self.t_start, self.t_built, programs.timing, t0, first_row, marks
-                )
-                startup = (t0, first_row)
+                record = functools.partial(
+                    write_startup,
+                    self.out, self.t_start, self.t_built, programs.timing, t0, first_row, marks,
+                )  # fmt: skip
+                rec = record()
                 if self.verbose:
                     print(startup_line(rec))
-            if startup and self._first_eval:  # again, with the first evaluation and its compile
-                marks.update(self._first_eval)
-                t_chunk, first_row = startup
-                write_startup(
-                    self.out, self.t_start, self.t_built, programs.timing, t_chunk, first_row, marks
-                )
-                startup = None
+            if record and "first_eval_done" in marks:  # again, with the first evaluation
+                record()
+                record = None
             stopped_by = self._stop(i, row)
             if stopped_by:
                 row["stopped_by"] = stopped_by
@@ -547,8 +545,8 @@ class _Loop:
             t_eval = time.time()
             ev = self.programs.evaluate(state.agent.actor, self.programs.eval_keys, state.sweep)
             ev = jax.device_get(ev)
-            if not self._first_eval:  # this sitting's first: its call and end, for startup.json
-                self._first_eval = {"first_eval_started": t_eval, "first_eval_done": time.time()}
+            if "first_eval_done" not in self._marks:  # this sitting's first, for startup.json
+                self._marks.update(first_eval_started=t_eval, first_eval_done=time.time())
             row.update(
                 {k: (float(v) if np.ndim(v) == 0 else [float(x) for x in v]) for k, v in ev.items()}
             )
