@@ -57,14 +57,17 @@ RECIPES: dict[str, Recipe] = {
     # (one solver iteration): 5 of 5 seeds in one program by 3.58M steps, its rows 10% cheaper
     # than on "fast" (22% in a one-seed run), which had solved none of 5 by 3.28M on the same
     # H100 (docs/fast.md).
-    # Evaluations (about 1 s each) start at 2.048M steps: no recorded run passed before 3.07M.
+    # Evaluations (about 1.3 s each) start at 2.56M steps: no recorded run passed the rule at
+    # 2.048M (at most 63% there), the earliest passed at 2.56M; and the evaluation's compile,
+    # beside the training, ends about 16 s after the first row, so that an evaluation at
+    # 2.048M waited 3.5-4.2 s for it on an H100 (docs/fast.md).
     "reacher2d": Recipe(
         train={
             "num_envs": 1024,
             "total_steps": 12_288_000,
             "log_every": 102_400,
             "eval_every": 512_000,
-            "eval_from": 2_048_000,
+            "eval_from": 2_560_000,
             "checkpoint_every": 4_096_000,
             "eval_physics": "default",
         },
