@@ -4,6 +4,7 @@ back instead of tracing them, and they compute what the traced ones compute."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import pickle
 import types
@@ -203,3 +204,75 @@ def _three_ways(toy_env):
         outs.append(jax.device_get((state, stats, ev)))
         kinds.append([progs.timing.get(f"{n}_program") for n in ("init", "chunk", "eval")])
     return outs, kinds
+
+
+def test_a_chunk_read_back_before_the_trainer_is_the_stored_one(tmp_path, monkeypatch):
+    """`nebjax train` on an accelerator reads the chunk its command compiled last time back
+    from the cache in the backend's thread (programs.load_early_chunk); the trainer takes it
+    where its own key and shapes match, else prepares its chunk as before. A run that did not
+    start that way records nothing."""
+    import toy_env
+
+    from train import backend
+
+    monkeypatch.setattr(programs, "why_not_stored", lambda trainer: None)
+    folder = str(tmp_path)
+
+    def run(command=None, early=False):
+        monkeypatch.setattr(programs._Early, "taken", False)
+        monkeypatch.setattr(programs._Early, "chunk", None)
+        backend.EARLY_DECIDED.clear()
+        if command is None:
+            monkeypatch.delitem(backend.EARLY, "command", raising=False)
+        else:
+            monkeypatch.setitem(backend.EARLY, "command", command)
+        if early:
+            programs.load_early_chunk(folder, command)
+        trainer = Trainer(
+            TrainConfig(env=toy_env.NAME, num_envs=4, log_every=16, eval_envs=3, seed=2),
+            LearnerConfig(batch_size=8, buffer_capacity=64, actor_hidden=(8,), critic_hidden=(8,)),
+        )
+        progs = trainer.compile_programs(jax.random.PRNGKey(5))
+        state, stats = progs.chunk(progs.init())
+        return jax.device_get((state, stats)), progs.timing["chunk_program"], trainer
+
+    given = (jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir)
+    jax.config.update("jax_compilation_cache_dir", folder)
+    try:
+        plain, kind, trainer = run()  # a library run: exported, no record
+        assert kind == "exported"
+        assert not [f for f in os.listdir(tmp_path / programs.FOLDER) if f.startswith("early")]
+        command = backend.command_key(["--env", toy_env.NAME])
+        assert run(command)[1] == "stored"  # the command's first run records its chunk
+        record = tmp_path / programs.FOLDER / f"early-{command}.json"
+        assert json.load(open(record))["chunk"] == programs.program_key(trainer, "chunk")
+        again, kind, _ = run(command, early=True)
+        assert kind == "early"
+        for a, b in zip(jax.tree.leaves(again), jax.tree.leaves(plain), strict=True):
+            np.testing.assert_array_equal(a, b)
+        # A record naming another program (here the initialiser): not taken, and replaced.
+        json.dump({"format": programs.FORMAT, "chunk": programs.program_key(trainer, "init")},
+                  open(record, "w"))  # fmt: skip
+        assert run(command, early=True)[1] == "stored"
+        assert json.load(open(record))["chunk"] == programs.program_key(trainer, "chunk")
+        # Another command (no record), or a process that started no early read: prepared.
+        assert run(backend.command_key(["--seed", "1"]), early=True)[1] == "stored"
+    finally:
+        jax.config.update("jax_enable_compilation_cache", given[0])
+        jax.config.update("jax_compilation_cache_dir", given[1])
+
+
+def test_the_command_s_key_and_cache_folder():
+    from train import backend
+
+    key = backend.command_key
+    assert key(["--env", "reacher2d"]) == key(["--env", "reacher2d", "--out", "a", "--quiet"])
+    assert key(["--out=b", "--env", "reacher2d", "--compile_cache", "c", "--overwrite"]) == key(
+        ["--env", "reacher2d"]
+    )
+    assert key(["--env", "reacher2d"]) != key(["--env", "reacher2d", "--seeds", "8"])
+    folder = backend.early_cache_folder
+    assert folder(["nebjax", "train"]) == backend.default_compile_cache()
+    assert folder(["nebjax", "train", "--compile_cache", "auto"]) == backend.default_compile_cache()
+    assert folder(["nebjax", "train", "--compile_cache=/tmp/x"]) == "/tmp/x"
+    assert folder(["nebjax", "train", "--compile_cache", "off"]) is None

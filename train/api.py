@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from train.backend import default_compile_cache  # noqa: F401 (part of this module's API)
 from train.ddpg import LearnerConfig
 from train.loop import TrainConfig
 from train.result import SolveTracker, read_rows
@@ -650,6 +651,8 @@ def write_startup(
 
     if "ready" in EARLY:
         rec["backend_ready"] = EARLY["ready"] - t_start
+    if "read" in EARLY:  # the chunk's early read from the cache began (train.programs)
+        rec["early_read_started"] = EARLY["read"] - t_start
     rec = {k: round(v, 3) for k, v in rec.items()}
     for name in ("init", "chunk", "eval"):  # exported now, or read back from the store
         if f"{name}_program" in timing:
@@ -670,23 +673,6 @@ def startup_line(rec: dict) -> str:
         f"{rec['trainer_built']:.1f} s, traced at {rec['traced']:.1f} s, compiles "
         f"({compiles} s) done at {rec.get('chunk_compiled', 0):.1f} s"
     )
-
-
-def default_compile_cache() -> str:
-    """The folder of JAX's persistent compilation cache for nebjax runs: one JAX was already
-    given (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config``), else
-    ``$XDG_CACHE_HOME/nebjax/jax`` (``~/.cache/nebjax/jax``). A second run of one
-    configuration then loads its programs instead of compiling them."""
-    import sys
-
-    jax = sys.modules.get("jax")  # not imported here: an entry point may pin CPU cores first
-    given = os.environ.get("JAX_COMPILATION_CACHE_DIR") or (
-        jax.config.jax_compilation_cache_dir if jax else None
-    )
-    if given:
-        return given
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "nebjax", "jax")
 
 
 def use_compile_cache(folder: str | None) -> None:

@@ -32,8 +32,41 @@ _ACCELERATOR_RECIPES = ("auto", *(f for f in RECIPE_FORMS if f != "cpu"))
 _BEFORE_BACKEND = ("--deterministic", "--resume", "--cpu_cores", "--help")
 _ENTRY_POINTS = ("nebjax", "cli.py")  # the console script; python -m train.cli / benchmarks.cli
 # Clock times (time.time()) of the early start, where there was one: "started", and "ready"
-# once the backend answered (startup.json's backend_ready).
-EARLY: dict[str, float] = {}
+# once the backend answered (startup.json's backend_ready), "read" where the chunk's early
+# read began (early_read_started); "command", the key of the command's flags (command_key).
+EARLY: dict[str, float | str] = {}
+# Set once the early start knows which chunk it reads back, if any
+# (train.programs.load_early_chunk), or that it ended without one.
+EARLY_DECIDED = threading.Event()
+
+
+# Flags of `nebjax train` that never reach its programs: where its output goes, the cache's
+# folder (early_cache_folder reads it) and the console's output. With a value, or without.
+_NOT_IN_COMMAND_KEY = {
+    "--out": True,
+    "--compile_cache": True,
+    "--overwrite": False,
+    "--quiet": False,
+}
+
+
+def command_key(flags: Sequence[str]) -> str:
+    """The key of a ``train`` command's flags (less ``--out``, ``--compile_cache``,
+    ``--overwrite`` and ``--quiet``), under which the program store keeps the key of the
+    chunk that command compiled (train.programs.load_early_chunk)."""
+    import hashlib
+
+    kept, skip = [], False
+    for a in flags:
+        if skip:
+            skip = False
+            continue
+        name = a.split("=", 1)[0]
+        if name in _NOT_IN_COMMAND_KEY:
+            skip = _NOT_IN_COMMAND_KEY[name] and "=" not in a
+            continue
+        kept.append(a)
+    return hashlib.sha256(repr(("train", *kept)).encode()).hexdigest()[:32]
 
 
 def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device: str) -> bool:
@@ -61,14 +94,54 @@ def early_backend_wanted(argv: Sequence[str], environ: Mapping[str, str], device
     return True
 
 
-def _start() -> None:
+def default_compile_cache() -> str:
+    """The folder of JAX's persistent compilation cache for nebjax runs: one JAX was already
+    given (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config``), else
+    ``$XDG_CACHE_HOME/nebjax/jax`` (``~/.cache/nebjax/jax``). A second run of one
+    configuration then loads its programs instead of compiling them."""
+    jax = sys.modules.get("jax")  # not imported here: an entry point may pin CPU cores first
+    given = os.environ.get("JAX_COMPILATION_CACHE_DIR") or (
+        jax.config.jax_compilation_cache_dir if jax else None
+    )
+    if given:
+        return given
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "nebjax", "jax")
+
+
+def early_cache_folder(argv: Sequence[str]) -> str | None:
+    """The folder of the compilation cache the ``train`` command ``argv`` will use (as
+    ``--compile_cache`` chooses it: ``auto`` or absent, the default one; a path), or None
+    (``off``)."""
+    args = list(argv[2:])
+    folder = default_compile_cache()
+    for i, a in enumerate(args):
+        if a.split("=", 1)[0] == "--compile_cache":
+            value = a.split("=", 1)[1] if "=" in a else (args[i + 1] if i + 1 < len(args) else "")
+            folder = (
+                None
+                if value in ("off", "")
+                else default_compile_cache()
+                if value == "auto"
+                else value
+            )
+    return folder
+
+
+def _start(argv: Sequence[str]) -> None:
     try:
         import jax
 
         jax.device_put(0.0).block_until_ready()  # the client and the device's context
         EARLY["ready"] = time.time()
+        folder = early_cache_folder(argv)
+        from train import programs
     except Exception:  # the trainer meets (and reports) the same failure itself
-        pass
+        EARLY_DECIDED.set()
+        return
+    # The chunk this command compiled last time, read back from the cache while the
+    # imports and the trainer's construction go on (train.programs.load_early_chunk).
+    programs.load_early_chunk(folder, str(EARLY["command"]))
 
 
 def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread | None:
@@ -80,8 +153,9 @@ def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread |
         return None
     if default_recipe_device() != "accelerator":
         return None
-    thread = threading.Thread(target=_start, name="nebjax-backend", daemon=True)
+    thread = threading.Thread(target=_start, args=(argv,), name="nebjax-backend", daemon=True)
     EARLY["started"] = time.time()
+    EARLY["command"] = command_key(argv[2:])
     thread.start()
     # A flag error may end the process while the thread is still inside the backend's
     # start-up: the exit waits for it (at most 30 s) rather than finalise under it.

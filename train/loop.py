@@ -304,6 +304,28 @@ class _Compiling:
         return out
 
 
+def _early_done(early, timing: dict):
+    """A future of the chunk :func:`train.programs.take_early_chunk` handed over, which
+    fills in its timing as the read ends (``chunk_program``: ``early``)."""
+    import concurrent.futures
+
+    timing["chunk_program"] = "early"
+    done = concurrent.futures.Future()
+
+    def finish(future):
+        try:
+            program, seconds = future.result()
+        except BaseException as e:  # raised at the chunk's first call
+            done.set_exception(e)
+            return
+        timing["chunk_compile_s"] = seconds
+        timing["chunk_compiled_at"] = early.started + seconds
+        done.set_result(program)
+
+    early.future.add_done_callback(finish)
+    return done
+
+
 class _Deferred:
     """A program whose compile starts, in a thread of its own, at :meth:`start` or at the
     first call, whichever comes first; a call waits for it, then runs it. A process that
@@ -617,7 +639,9 @@ class Trainer:
 
         With JAX's compilation cache on and ``stored`` (the default), each program is read
         back from :mod:`train.programs`' store where a run of the same configuration left it,
-        or exported and stored now: a later run skips the traces and lowerings. Where the
+        or exported and stored now: a later run skips the traces and lowerings; a chunk
+        that ``nebjax train`` read back before the trainer existed
+        (:func:`train.programs.take_early_chunk`) is taken as it is. Where the
         initialiser is not stored yet, the state's shapes come from a trace of it
         (``init_shapes_s``) and it is exported only once the chunk's compile has started.
 
@@ -690,8 +714,16 @@ class Trainer:
                 init_out = jax.jit(init_fn).trace(*init_args).out_info
                 timing["init_shapes_s"] = time.time() - t
             state = self.state_spec(init_out)
-            chunk_p = prepared("chunk", self.over_runs(self.chunk), (state,), True)
-            chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
+            chunk_key = programs_mod.program_key(self, "chunk")
+            early = programs_mod.take_early_chunk(
+                chunk_key, programs_mod._specs(jax.tree.leaves((state,)))
+            )
+            if early is not None:  # read back from the cache before the trainer existed
+                chunk_done = _early_done(early, timing)
+            else:
+                chunk_p = prepared("chunk", self.over_runs(self.chunk), (state,), True)
+                chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
+            programs_mod.note_early_chunk(store, chunk_key)
             if init_p is None:
                 init_p = prepared("init", init_fn, init_args, False)
             init_done = pool.submit(compiled_flat, "init", init_p)

@@ -18,6 +18,14 @@ libraries traced through (jax, jaxlib, mujoco, mujoco-mjx, brax, flax, optax), t
 settings that change a trace, and the device's platform and kind. A stored program whose
 argument shapes or tree differ from the run's is not used.
 
+On an accelerator, ``nebjax train`` goes one step further (:func:`load_early_chunk`): the
+store keeps, per command line, the key of the chunk that command compiled, and a later
+``nebjax train`` with the same flags reads that chunk back from the compilation cache in
+the thread that starts JAX's backend, beside the imports and the trainer's construction,
+which the read (a deserialisation that releases Python's lock) used to follow. The run uses
+it only where the trainer's own key and argument shapes match (:func:`take_early_chunk`);
+otherwise it prepares its chunk as before.
+
 Not stored: a run on several devices (a mesh), a run with a teacher (its critic's
 parameters, read from files, are constants of the programs), a task defined outside nebjax's
 packages (``MODULE:TASK``: its source is not in the key), and any run where ``flatbuffers``
@@ -27,11 +35,14 @@ exported or read back is traced as before, with a warning.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import hashlib
+import json
 import os
 import pickle
+import time
 import warnings
 from importlib import metadata
 from typing import Any
@@ -307,3 +318,117 @@ class ProgramStore:
             return Prepared(traced.lower(), box["out_tree"], tuple(traced.out_info), "traced")
         self.save(key, exported, in_tree, box["out_tree"])
         return self._lowered(exported, box["out_tree"], specs, donate, "exported")
+
+
+# ---- the chunk read back early (nebjax train on an accelerator) ------------------------
+
+
+@dataclasses.dataclass
+class EarlyChunk:
+    """A chunk read back from the compilation cache before the trainer exists: the program
+    key it was stored under, its argument shapes, and a future of ``(FlatProgram, seconds
+    the read took)``."""
+
+    key: str
+    specs: list
+    future: concurrent.futures.Future
+    started: float
+
+
+class _Early:
+    chunk: EarlyChunk | None = None
+    taken = False  # take_early_chunk asked: once per process
+
+
+def _early_path(folder: str, command: str) -> str:
+    return os.path.join(folder, FOLDER, f"early-{command}.json")
+
+
+def note_early_chunk(store: ProgramStore, key: str) -> None:
+    """Record ``key`` as the chunk of this process's command, where it started JAX's
+    backend early (train.backend: ``EARLY["command"]``), atomically, where it is not recorded
+    already; elsewhere nothing."""
+    from train.backend import EARLY
+
+    if "command" not in EARLY:
+        return
+    path = os.path.join(store.folder, f"early-{EARLY['command']}.json")
+    try:
+        if os.path.exists(path) and json.load(open(path)).get("chunk") == key:
+            return
+        os.makedirs(store.folder, exist_ok=True)
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w") as f:
+            json.dump({"format": FORMAT, "chunk": key}, f)
+        os.replace(tmp, path)
+    except Exception as e:  # a folder one may not write: the next run reads its chunk later
+        warnings.warn(f"nebjax: {path} not written ({type(e).__name__}: {e})", stacklevel=2)
+
+
+def load_early_chunk(folder: str | None, command: str) -> None:
+    """Read back, in this thread, the chunk the command ``command`` compiled last time, where
+    ``folder`` (its compilation cache) holds a record of it (:func:`note_early_chunk`) and its
+    stored program; :func:`take_early_chunk` hands it to the trainer. Sets JAX's compilation
+    cache to ``folder`` first, as the command itself will; never raises."""
+    from train.backend import EARLY, EARLY_DECIDED
+
+    try:
+        if folder is None or not os.path.exists(_early_path(folder, command)):
+            return
+        EARLY["read"] = time.time()  # startup.json's early_read_started
+        with open(_early_path(folder, command)) as f:
+            record = json.load(f)
+        if record.get("format") != FORMAT:
+            return
+        key = record["chunk"]
+        store = ProgramStore(os.path.join(folder, FOLDER))
+        with open(store.path(key), "rb") as f:
+            rec = pickle.load(f)
+        if rec.get("format") != FORMAT:
+            return
+        exported = jax.export.deserialize(bytearray(rec["exported"]))
+        device = jax.devices()[0]
+        sharding = jax.sharding.SingleDeviceSharding(device, memory_kind=_memory_kind(device))
+        specs = [
+            jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding, weak_type=a.weak_type)
+            for a in exported.in_avals
+        ]
+        jax.config.update("jax_enable_compilation_cache", True)
+        jax.config.update("jax_compilation_cache_dir", folder)
+        future = concurrent.futures.Future()
+        _Early.chunk = EarlyChunk(key, specs, future, time.time())
+    except Exception:  # anything amiss: the run prepares its chunk as without this
+        return
+    finally:
+        EARLY_DECIDED.set()
+    try:
+        t = time.time()
+        prepared = ProgramStore._lowered(exported, rec["out_tree"], specs, True, "stored")
+        compiled = prepared.lowered.compile()
+        future.set_result((FlatProgram(compiled, prepared.out_tree), time.time() - t))
+    except BaseException as e:  # raised where the run calls its chunk
+        future.set_exception(e)
+
+
+def _memory_kind(device) -> str | None:
+    try:
+        return device.default_memory().kind
+    except Exception:
+        return None
+
+
+def take_early_chunk(key: str, specs: list, wait: float = 30.0) -> EarlyChunk | None:
+    """The chunk :func:`load_early_chunk` reads back, if it is the program ``key`` for
+    arguments ``specs``; else None (and it is dropped). Waits, at most ``wait`` seconds, for
+    that function to know what it loads, where the process started one (an early backend
+    start); at most once per process."""
+    from train.backend import EARLY, EARLY_DECIDED
+
+    if "command" not in EARLY or _Early.taken:
+        return None
+    _Early.taken = True
+    EARLY_DECIDED.wait(wait)
+    chunk, _Early.chunk = _Early.chunk, None
+    if chunk is None or chunk.key != key or chunk.specs != specs:
+        return None
+    return chunk
