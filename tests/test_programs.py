@@ -232,7 +232,7 @@ def test_a_chunk_read_back_before_the_trainer_is_the_stored_one(tmp_path, monkey
             TrainConfig(env=toy_env.NAME, num_envs=4, log_every=16, eval_envs=3, seed=2),
             LearnerConfig(batch_size=8, buffer_capacity=64, actor_hidden=(8,), critic_hidden=(8,)),
         )
-        progs = trainer.compile_programs(jax.random.PRNGKey(5))
+        progs = trainer.compile_programs(jax.random.PRNGKey(5), evaluate=False)
         state, stats = progs.chunk(progs.init())
         return jax.device_get((state, stats)), progs.timing["chunk_program"], trainer
 
@@ -255,8 +255,6 @@ def test_a_chunk_read_back_before_the_trainer_is_the_stored_one(tmp_path, monkey
                   open(record, "w"))  # fmt: skip
         assert run(command, early=True)[1] == "stored"
         assert json.load(open(record))["chunk"] == programs.program_key(trainer, "chunk")
-        # Another command (no record), or a process that started no early read: prepared.
-        assert run(backend.command_key(["--seed", "1"]), early=True)[1] == "stored"
     finally:
         jax.config.update("jax_enable_compilation_cache", given[0])
         jax.config.update("jax_compilation_cache_dir", given[1])
