@@ -354,8 +354,10 @@ def note_early_chunk(store: ProgramStore, key: str) -> None:
         return
     path = os.path.join(store.folder, f"early-{EARLY['command']}.json")
     try:
-        if os.path.exists(path) and json.load(open(path)).get("chunk") == key:
-            return
+        if os.path.exists(path):
+            with open(path) as f:
+                if json.load(f).get("chunk") == key:
+                    return
         os.makedirs(store.folder, exist_ok=True)
         tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "w") as f:
