@@ -227,7 +227,7 @@ def test_a_chunk_read_back_before_the_trainer_is_the_stored_one(tmp_path, monkey
         else:
             monkeypatch.setitem(backend.EARLY, "command", command)
         if early:
-            programs.load_early_chunk(folder, command)
+            programs.load_early_chunk(folder, command, backend.EARLY_DECIDED, {})
         trainer = Trainer(
             TrainConfig(env=toy_env.NAME, num_envs=4, log_every=16, eval_envs=3, seed=2),
             LearnerConfig(batch_size=8, buffer_capacity=64, actor_hidden=(8,), critic_hidden=(8,)),

@@ -141,7 +141,7 @@ def _start(argv: Sequence[str]) -> None:
         return
     # The chunk this command compiled last time, read back from the cache while the
     # imports and the trainer's construction go on (train.programs.load_early_chunk).
-    programs.load_early_chunk(folder, str(EARLY["command"]))
+    programs.load_early_chunk(folder, str(EARLY["command"]), EARLY_DECIDED, EARLY)
 
 
 def start_backend_early(argv: Sequence[str] | None = None) -> threading.Thread | None:

@@ -715,15 +715,20 @@ class Trainer:
                 timing["init_shapes_s"] = time.time() - t
             state = self.state_spec(init_out)
             chunk_key = programs_mod.program_key(self, "chunk")
+            # nebjax train on an accelerator may have read its chunk back already, in the
+            # thread that started the backend (train.backend, train.programs.load_early_chunk).
+            from train.backend import EARLY, EARLY_DECIDED
+
+            command = EARLY.get("command")
             early = programs_mod.take_early_chunk(
-                chunk_key, programs_mod._specs(jax.tree.leaves((state,)))
+                chunk_key, programs_mod._specs(jax.tree.leaves((state,))), command, EARLY_DECIDED
             )
             if early is not None:  # read back from the cache before the trainer existed
                 chunk_done = _early_done(early, timing)
             else:
                 chunk_p = prepared("chunk", self.over_runs(self.chunk), (state,), True)
                 chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
-            programs_mod.note_early_chunk(store, chunk_key)
+            programs_mod.note_early_chunk(store, chunk_key, command)
             if init_p is None:
                 init_p = prepared("init", init_fn, init_args, False)
             init_done = pool.submit(compiled_flat, "init", init_p)

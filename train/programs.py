@@ -344,15 +344,13 @@ def _early_path(folder: str, command: str) -> str:
     return os.path.join(folder, FOLDER, f"early-{command}.json")
 
 
-def note_early_chunk(store: ProgramStore, key: str) -> None:
-    """Record ``key`` as the chunk of this process's command, where it started JAX's
-    backend early (train.backend: ``EARLY["command"]``), atomically, where it is not recorded
-    already; elsewhere nothing."""
-    from train.backend import EARLY
-
-    if "command" not in EARLY:
+def note_early_chunk(store: ProgramStore, key: str, command: str | None) -> None:
+    """Record ``key`` as the chunk of the command ``command`` (train.backend.command_key;
+    None: a process that started no early read, nothing recorded), atomically, where it is
+    not recorded already."""
+    if command is None:
         return
-    path = os.path.join(store.folder, f"early-{EARLY['command']}.json")
+    path = os.path.join(store.folder, f"early-{command}.json")
     try:
         if os.path.exists(path):
             with open(path) as f:
@@ -367,17 +365,17 @@ def note_early_chunk(store: ProgramStore, key: str) -> None:
         warnings.warn(f"nebjax: {path} not written ({type(e).__name__}: {e})", stacklevel=2)
 
 
-def load_early_chunk(folder: str | None, command: str) -> None:
+def load_early_chunk(folder: str | None, command: str, decided, marks: dict) -> None:
     """Read back, in this thread, the chunk the command ``command`` compiled last time, where
     ``folder`` (its compilation cache) holds a record of it (:func:`note_early_chunk`) and its
-    stored program; :func:`take_early_chunk` hands it to the trainer. Sets JAX's compilation
-    cache to ``folder`` first, as the command itself will; never raises."""
-    from train.backend import EARLY, EARLY_DECIDED
-
+    stored program; :func:`take_early_chunk` hands it to the trainer. Sets the event
+    ``decided`` once it knows what it reads, if anything, and ``marks["read"]`` to the clock
+    time its read began. Sets JAX's compilation cache to ``folder`` first, as the command
+    itself will; never raises."""
     try:
         if folder is None or not os.path.exists(_early_path(folder, command)):
             return
-        EARLY["read"] = time.time()  # startup.json's early_read_started
+        marks["read"] = time.time()  # startup.json's early_read_started
         with open(_early_path(folder, command)) as f:
             record = json.load(f)
         if record.get("format") != FORMAT:
@@ -402,7 +400,7 @@ def load_early_chunk(folder: str | None, command: str) -> None:
     except Exception:  # anything amiss: the run prepares its chunk as without this
         return
     finally:
-        EARLY_DECIDED.set()
+        decided.set()
     try:
         t = time.time()
         prepared = ProgramStore._lowered(exported, rec["out_tree"], specs, True, "stored")
@@ -419,17 +417,17 @@ def _memory_kind(device) -> str | None:
         return None
 
 
-def take_early_chunk(key: str, specs: list, wait: float = 30.0) -> EarlyChunk | None:
+def take_early_chunk(
+    key: str, specs: list, command: str | None, decided, wait: float = 30.0
+) -> EarlyChunk | None:
     """The chunk :func:`load_early_chunk` reads back, if it is the program ``key`` for
-    arguments ``specs``; else None (and it is dropped). Waits, at most ``wait`` seconds, for
-    that function to know what it loads, where the process started one (an early backend
-    start); at most once per process."""
-    from train.backend import EARLY, EARLY_DECIDED
-
-    if "command" not in EARLY or _Early.taken:
+    arguments ``specs``; else None (and it is dropped). Where the process started an early
+    read (``command`` not None) waits, at most ``wait`` seconds, for the event ``decided``
+    (that function knows what it reads); at most once per process."""
+    if command is None or _Early.taken:
         return None
     _Early.taken = True
-    EARLY_DECIDED.wait(wait)
+    decided.wait(wait)
     chunk, _Early.chunk = _Early.chunk, None
     if chunk is None or chunk.key != key or chunk.specs != specs:
         return None
