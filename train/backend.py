@@ -109,23 +109,25 @@ def default_compile_cache() -> str:
     return os.path.join(base, "nebjax", "jax")
 
 
+def compile_cache_folder(choice: str) -> str | None:
+    """``--compile_cache``'s folder: ``auto``, :func:`default_compile_cache`; ``off``, None
+    (no cache); anything else, that path."""
+    if choice == "off":
+        return None
+    return default_compile_cache() if choice == "auto" else choice
+
+
 def early_cache_folder(argv: Sequence[str]) -> str | None:
-    """The folder of the compilation cache the ``train`` command ``argv`` will use (as
-    ``--compile_cache`` chooses it: ``auto`` or absent, the default one; a path), or None
-    (``off``)."""
+    """The folder of the compilation cache the ``train`` command ``argv`` will use, as its
+    ``--compile_cache`` (default ``auto``) chooses it (:func:`compile_cache_folder`)."""
     args = list(argv[2:])
-    folder = default_compile_cache()
+    choice = "auto"
     for i, a in enumerate(args):
         if a.split("=", 1)[0] == "--compile_cache":
-            value = a.split("=", 1)[1] if "=" in a else (args[i + 1] if i + 1 < len(args) else "")
-            folder = (
-                None
-                if value in ("off", "")
-                else default_compile_cache()
-                if value == "auto"
-                else value
+            choice = (
+                a.split("=", 1)[1] if "=" in a else (args[i + 1] if i + 1 < len(args) else "off")
             )
-    return folder
+    return compile_cache_folder(choice)
 
 
 def _start(argv: Sequence[str]) -> None:

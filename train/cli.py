@@ -12,7 +12,7 @@ from __future__ import annotations
 # the imports below bring MuJoCo in; on an accelerator, `nebjax train` starts JAX's backend
 # beside those imports where nothing must come first (train.backend).
 from nebjax.entry import prepare_process
-from train.backend import start_backend_early
+from train.backend import compile_cache_folder, start_backend_early
 
 start_backend_early()
 prepare_process()
@@ -41,7 +41,6 @@ from train.api import (
     RunConfig,
     atomic_json,
     check_out,
-    default_compile_cache,
     run,
     use_compile_cache,
 )
@@ -278,13 +277,9 @@ def _compile_cache(choice: str) -> str | None:
     ``jax.config``), else ``$XDG_CACHE_HOME/nebjax/jax`` (``~/.cache/nebjax/jax``): a second
     run of one configuration loads its programs instead of compiling them. ``off``: no cache,
     every program compiled (what the time-to-solve benchmarks measure)."""
-    if choice == "off":
-        return None
-    if choice == "auto":
-        return default_compile_cache()
-    if os.path.exists(choice) and not os.path.isdir(choice):
+    if choice not in ("off", "auto") and os.path.exists(choice) and not os.path.isdir(choice):
         raise SystemExit(f"nebjax: error: --compile_cache {choice!r} is a file, not a folder")
-    return choice
+    return compile_cache_folder(choice)
 
 
 def _current_cpu() -> int | None:

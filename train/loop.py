@@ -676,9 +676,9 @@ class Trainer:
 
         store = programs_mod.ProgramStore.for_trainer(self) if stored else None
 
-        def prepared(name, fn, args, donate):  # stored, or traced, exported and stored
+        def prepared(name, fn, args, donate, key=None):  # stored, or traced, exported, stored
             t = time.time()
-            p = store.prepare(programs_mod.program_key(self, name), fn, args, donate)
+            p = store.prepare(key or programs_mod.program_key(self, name), fn, args, donate)
             timing[f"{name}_{'load' if p.kind == 'stored' else 'trace'}_s"] = time.time() - t
             timing[f"{name}_program"] = p.kind
             return p
@@ -726,7 +726,7 @@ class Trainer:
             if early is not None:  # read back from the cache before the trainer existed
                 chunk_done = _early_done(early, timing)
             else:
-                chunk_p = prepared("chunk", self.over_runs(self.chunk), (state,), True)
+                chunk_p = prepared("chunk", self.over_runs(self.chunk), (state,), True, chunk_key)
                 chunk_done = pool.submit(compiled_flat, "chunk", chunk_p)
             programs_mod.note_early_chunk(store, chunk_key, command)
             if init_p is None:

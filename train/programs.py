@@ -231,22 +231,35 @@ class ProgramStore:
     def path(self, key: str) -> str:
         return os.path.join(self.folder, f"{key}.jaxexport")
 
+    def early_path(self, command: str) -> str:
+        """The record of the chunk the command ``command`` compiled (:func:`note_early_chunk`)."""
+        return os.path.join(self.folder, f"early-{command}.json")
+
+    def read(self, key: str) -> tuple[Any, Any, Any] | None:
+        """The stored ``(Exported, in_tree, out_tree)`` for ``key``, or None where none is
+        stored in this format; a damaged file raises."""
+        if not os.path.exists(self.path(key)):
+            return None
+        with open(self.path(key), "rb") as f:
+            rec = pickle.load(f)
+        if rec.get("format") != FORMAT:
+            return None
+        exported = jax.export.deserialize(bytearray(rec["exported"]))
+        return exported, rec["in_tree"], rec["out_tree"]
+
     def load(self, key: str, in_tree, specs: list) -> tuple[Any, Any] | None:
         """The stored (Exported, out_tree) for ``key`` if its arguments are ``in_tree`` of
         ``specs``; None if none is stored or it does not match (then it is replaced)."""
         path = self.path(key)
-        if not os.path.exists(path):
-            return None
         try:
-            with open(path, "rb") as f:
-                rec = pickle.load(f)
-            if rec.get("format") != FORMAT or rec["in_tree"] != in_tree:
+            found = self.read(key)
+            if found is None or found[1] != in_tree:
                 return None
-            exported = jax.export.deserialize(bytearray(rec["exported"]))
+            exported, _, out_tree = found
             avals = [(a.shape, a.dtype) for a in exported.in_avals]
             if avals != [(s.shape, s.dtype) for s in specs]:
                 return None
-            return exported, rec["out_tree"]
+            return exported, out_tree
         except Exception as e:  # a damaged or foreign file: traced again, then replaced
             warnings.warn(
                 f"nebjax: stored program {path} not used ({type(e).__name__}: {e})", stacklevel=2
@@ -264,11 +277,7 @@ class ProgramStore:
                     "out_tree": out_tree,
                 }
             )
-            os.makedirs(self.folder, exist_ok=True)
-            tmp = f"{self.path(key)}.{os.getpid()}.tmp"
-            with open(tmp, "wb") as f:
-                f.write(data)
-            os.replace(tmp, self.path(key))
+            _write_whole(self.path(key), data)
         except Exception as e:  # unpicklable, or a folder one may not write: run on unstored
             warnings.warn(f"nebjax: program not stored ({type(e).__name__}: {e})", stacklevel=2)
 
@@ -340,8 +349,14 @@ class _Early:
     taken = False  # take_early_chunk asked: once per process
 
 
-def _early_path(folder: str, command: str) -> str:
-    return os.path.join(folder, FOLDER, f"early-{command}.json")
+def _write_whole(path: str, data: bytes) -> None:
+    """``data`` into ``path`` through a temporary file of this process (a reader never sees
+    half a file, two writers never share one)."""
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
 
 
 def note_early_chunk(store: ProgramStore, key: str, command: str | None) -> None:
@@ -350,17 +365,13 @@ def note_early_chunk(store: ProgramStore, key: str, command: str | None) -> None
     not recorded already."""
     if command is None:
         return
-    path = os.path.join(store.folder, f"early-{command}.json")
+    path = store.early_path(command)
     try:
         if os.path.exists(path):
             with open(path) as f:
                 if json.load(f).get("chunk") == key:
                     return
-        os.makedirs(store.folder, exist_ok=True)
-        tmp = f"{path}.{os.getpid()}.tmp"
-        with open(tmp, "w") as f:
-            json.dump({"format": FORMAT, "chunk": key}, f)
-        os.replace(tmp, path)
+        _write_whole(path, json.dumps({"format": FORMAT, "chunk": key}).encode())
     except Exception as e:  # a folder one may not write: the next run reads its chunk later
         warnings.warn(f"nebjax: {path} not written ({type(e).__name__}: {e})", stacklevel=2)
 
@@ -373,20 +384,17 @@ def load_early_chunk(folder: str | None, command: str, decided, marks: dict) -> 
     time its read began. Sets JAX's compilation cache to ``folder`` first, as the command
     itself will; never raises."""
     try:
-        if folder is None or not os.path.exists(_early_path(folder, command)):
+        store = ProgramStore(os.path.join(folder, FOLDER)) if folder is not None else None
+        if store is None or not os.path.exists(store.early_path(command)):
             return
         marks["read"] = time.time()  # startup.json's early_read_started
-        with open(_early_path(folder, command)) as f:
+        with open(store.early_path(command)) as f:
             record = json.load(f)
-        if record.get("format") != FORMAT:
+        found = store.read(record["chunk"]) if record.get("format") == FORMAT else None
+        if found is None:
             return
         key = record["chunk"]
-        store = ProgramStore(os.path.join(folder, FOLDER))
-        with open(store.path(key), "rb") as f:
-            rec = pickle.load(f)
-        if rec.get("format") != FORMAT:
-            return
-        exported = jax.export.deserialize(bytearray(rec["exported"]))
+        exported, _, out_tree = found
         device = jax.devices()[0]
         sharding = jax.sharding.SingleDeviceSharding(device, memory_kind=_memory_kind(device))
         specs = [
@@ -403,7 +411,7 @@ def load_early_chunk(folder: str | None, command: str, decided, marks: dict) -> 
         decided.set()
     try:
         t = time.time()
-        prepared = ProgramStore._lowered(exported, rec["out_tree"], specs, True, "stored")
+        prepared = ProgramStore._lowered(exported, out_tree, specs, True, "stored")
         compiled = prepared.lowered.compile()
         future.set_result((FlatProgram(compiled, prepared.out_tree), time.time() - t))
     except BaseException as e:  # raised where the run calls its chunk
