@@ -25,8 +25,8 @@
 #   reproduce  nebjax reproduce $REPRODUCE_FLAGS (e.g. "--only table5.2 --max_seconds 480"), its
 #              report in $REPRODUCE_OUT (runs/reproduce-report) and its trainings in
 #              $REPRODUCE_WORK (runs/reproduce), both kept on the machine between calls;
-#              OUT/reproduce.tgz (the report folder, the trainings' metrics and Fig. 6.2's
-#              progress) is rewritten every 20 s, so that a cut-off call still returns what
+#              OUT/reproduce.tgz (the report folder, the trainings' metrics and configs and
+#              Fig. 6.2's progress) is rewritten every 20 s, so that a cut-off call still returns what
 #              it had
 # Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
 set -euo pipefail
@@ -108,7 +108,7 @@ for study in "$@"; do
         # shellcheck disable=SC2046
         # (Fig. 6.2's stopped trainings keep their rows in progress.json files)
         tar czf "$out/reproduce.tgz.part" "$report" $(find "$work" \( -name metrics.jsonl \
-          -o -name progress.json \) 2>/dev/null) 2>/dev/null \
+          -o -name progress.json -o -name config.json \) 2>/dev/null) 2>/dev/null \
           && mv "$out/reproduce.tgz.part" "$out/reproduce.tgz"
       }
       (while sleep 20; do snapshot || true; done) &
