@@ -196,9 +196,11 @@ u8b8k --learner.updates_per_step 8 --learner.batch_size 8192}" ;;
       tail -2 /tmp/seeds8.log
       $py -m benchmarks.target_summary --seeds_run /tmp/seeds8 --out "$out/${SEEDS8_NAME:-seeds8}.json" \
         --flags "$cmd" --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" ;;
-    warm)  # the default command, short, three times on one compilation cache: cold, then
-      # warm (stored programs need flatbuffers installed, else every run traces)
-      timeout 300 $py -m benchmarks.warm_start --out "$out/warm-start.json" --runs 3 \
+    warm)  # the default command, short, WARM_RUNS (3) times on one compilation cache: cold,
+      # then warm (stored programs need flatbuffers installed, else every run traces);
+      # WARM_FLAGS="--alternate_early" WARM_RUNS=5: warm runs with and without the early read
+      # shellcheck disable=SC2086
+      timeout 300 $py -m benchmarks.warm_start --out "$out/warm-start.json" --runs "${WARM_RUNS:-3}" ${WARM_FLAGS:-} \
         --label "default command, short" -- --env reacher2d --total_steps 409600 \
         --checkpoint_every 0 ;;
     imports)  # what each import costs on this host (python -X importtime), slowest last

@@ -100,13 +100,14 @@ def summarise(work: str, totals: dict[str, int]) -> dict:
         elif os.path.exists(config):
             total = int(json.load(open(config))["train"]["total_steps"])
         else:
-            raise SystemExit(f"{item}: no config.json beside its metrics; pass --total {item}=STEPS")
+            raise SystemExit(f"{item}: no config.json beside its metrics; give --total {item}=N")
         rec = training_timing(_rows(path), total)
         if os.path.exists(config):
             train = json.load(open(config))["train"]
             rec["seeds"], rec["sweep"] = train.get("seeds"), train.get("sweep") or None
         items[item] = rec
-    parts = sorted(glob.glob(os.path.join(work, "fig6.2", "parts", "*", "progress", "*", "progress.json")))
+    pattern = os.path.join(work, "fig6.2", "parts", "*", "progress", "*", "progress.json")
+    parts = sorted(glob.glob(pattern))
     if parts:
         settings = {p.split(os.sep)[-2]: progress_timing(json.load(open(p))) for p in parts}
         slowest = [s["projected_training_s"] for s in settings.values()]

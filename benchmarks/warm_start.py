@@ -6,11 +6,19 @@ new compilation cache folder: the first run compiles (and exports its programs,
 :mod:`train.programs`), the later ones load. Each run's ``startup.json`` (seconds from the
 process's start to the trainer, the traces, each compile, the first row) and its wall time
 are added to ``FILE.json`` under ``NAME``, each as it ends, with the device JAX used.
+
+``--alternate_early`` removes the record of the chunk the command compiled
+(``nebjax-programs/early-*.json``, :func:`train.programs.note_early_chunk`) before every
+second warm run (the second, fourth, ...), so that those runs read their chunk back only
+once the trainer asks for it, as without the early read of :mod:`train.backend`, and the
+others read it early: the two, alternating on one host. Each run's ``early_record`` says
+which it was.
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import shutil
@@ -26,11 +34,17 @@ def main(argv=None) -> None:
     p.add_argument("--label", required=True)
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
+    p.add_argument(
+        "--alternate_early",
+        action="store_true",
+        help="remove the early chunk record before every second warm run",
+    )
     args, flags = p.parse_known_args(argv)
     flags = [f for f in flags if f != "--"]
     if args.runs < 2:
         p.error("--runs must be at least 2 (one cold, then warm)")
     from train.api import atomic_json
+    from train.programs import FOLDER
 
     # The device, asked in a child process so that this one never holds the accelerator.
     probe = (
@@ -53,6 +67,10 @@ def main(argv=None) -> None:
             out = os.path.join(root, f"run{i}")
             cmd = [sys.executable, "-m", "train.cli", "train", *flags]
             cmd += ["--compile_cache", cache, "--quiet", "--out", out]
+            early = i > 0 and not (args.alternate_early and i % 2 == 0)
+            if i > 0 and not early:
+                for record in glob.glob(os.path.join(cache, FOLDER, "early-*.json")):
+                    os.remove(record)
             t = time.perf_counter()
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
             wall = time.perf_counter() - t
@@ -61,6 +79,7 @@ def main(argv=None) -> None:
             with open(os.path.join(out, "startup.json")) as f:
                 rec = {"run": i, "cache": "empty" if i == 0 else "filled", **json.load(f)}
             rec["wall_s"] = round(wall, 3)
+            rec["early_record"] = early
             data[args.label]["runs"].append(rec)
             atomic_json(args.out, data)  # each run as it ends: a cut-off call keeps its runs
             print(json.dumps(rec), flush=True)

@@ -1,4 +1,5 @@
-"""benchmarks.xla_passes (XLA's timer lines summed per program) and benchmarks.target_summary."""
+"""benchmarks.xla_passes (XLA's timer lines summed per program), benchmarks.target_summary and
+benchmarks.reproduce_timing."""
 # ruff: noqa: E501  (XLA log lines, verbatim)
 
 from benchmarks.xla_passes import parse
@@ -123,3 +124,38 @@ def test_learn_summary_groups_runs_by_swept_value(tmp_path):
     assert second["mean_95ci_steps_solved"] is None
     with pytest.raises(ValueError, match="4 runs, not 3 seeds x 2 values"):
         learn_summary(str(path), 3, "learner.tau=0.05,0.1")
+
+
+def test_reproduce_timing_projects_each_training_from_its_rows(tmp_path):
+    import json
+
+    from benchmarks.reproduce_timing import summarise
+
+    run = tmp_path / "fig4.10"
+    run.mkdir()
+    rows = [
+        {"step": 100, "wall_time": 30.0, "chunk_seconds": 25.0},
+        {"step": 200, "wall_time": 32.0, "chunk_seconds": 2.0},
+        {"step": 300, "wall_time": 34.0, "chunk_seconds": 2.0, "eval_wall_time": 35.0},
+        {"step": 300, "wall_time": 50.0, "chunk_seconds": 2.0},  # the resumed sitting's again
+        {"step": 400, "wall_time": 60.0, "chunk_seconds": 4.0},  # its first, compiled
+        {"step": 500, "wall_time": 62.0, "chunk_seconds": 2.0},
+    ]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (run / "config.json").write_text(json.dumps({"train": {"total_steps": 1000, "seeds": 8}}))
+    part = tmp_path / "fig6.2" / "parts" / "tank" / "progress" / "tank"
+    part.mkdir(parents=True)
+    log = [{"step": s, "wall_time": t} for s, t in ((10, 40.0), (20, 60.0), (30, 70.0), (40, 80.0))]
+    progress = {"config": {"total_steps": 100, "seeds": 16}, "log": log}
+    (part / "progress.json").write_text(json.dumps(progress))
+
+    rec = summarise(str(tmp_path), {})
+    r = rec["items"]["fig4.10"]
+    # 10 rows of 100 steps: the first at 30 s, 9 more of the median 2 s, and 1 evaluation
+    # per 500 steps done, so 2 of 1 s.
+    assert r["row_seconds_median"] == 2.0 and r["evaluations_seen"] == 1
+    assert r["projected_training_s"] == 30.0 + 9 * 2.0 + 2 * 1.0
+    # Fig. 6.2: 10 chunks, the first at 40 s, then the median gap after the first (10 s).
+    assert rec["items"]["fig6.2"]["projected_training_s"] == 40.0 + 9 * 10.0
+    assert rec["projected_trainings_total_s"] == 50.0 + 130.0
+    assert summarise(str(tmp_path), {"fig4.10": 500})["items"]["fig4.10"]["total_steps"] == 500
