@@ -1,7 +1,7 @@
 """``nebjax reproduce``: the thesis's results regenerated and set beside the thesis's values.
 
     nebjax reproduce --out DIR [--only ITEM,...] [--budget full|seeds3|smoke] [--force]
-                     [--max_seconds S]
+                     [--max_seconds S] [--overlap auto|on|off]
 
 Items (each several seeds in one vmapped program; each writes ``DIR/ITEM/result.json`` and
 its plots, and a rerun skips an item whose ``result.json`` exists unless ``--force``):
@@ -34,6 +34,13 @@ finished before is not trained again, except by ``--force`` on an item with a re
 (``table5.2/policies.msgpack``), so where the machine with the checkpoint is gone before
 the soft limits were measured, the same command on another machine measures those actors.
 
+On an accelerator (``--overlap auto``; ``on`` anywhere, ``off`` never) ``fig6.2``'s
+trainings, one process per setting, run beside the other items instead of after them: their
+programs are bound by latency and leave most of the device idle. Each item's seconds are
+then its own wall clock, and the items' seconds overlap; ``DIR/sittings.json`` keeps every
+command's wall clock, device and items, and the report adds them up: the device time the
+set took.
+
 ``fig4.8`` saves the first seed's actor parameters (``fig4.8/policy.msgpack``) beside its
 video; where MuJoCo cannot render or write MP4s the item says so, and ``--render_video``,
 run later where it can (a CPU machine with the lock file's packages), renders the video from
@@ -57,6 +64,7 @@ import json
 import os
 import shutil
 import sys
+import threading
 import time
 
 import numpy as np
@@ -884,6 +892,22 @@ def _ci(s: dict, pct: bool = False) -> str:
     return f"{f(s['mean'])} [{f(s['low'])}, {f(s['high'])}]"
 
 
+def sitting_lines(sittings: list[dict]) -> list[str]:
+    """The report's account of the commands' wall clock (``SITTINGS``): what the set cost in
+    device time, where items ran beside one another and their own seconds overlap."""
+    total = sum(x["seconds"] for x in sittings)
+    devices = sorted({x["device"] for x in sittings})
+    lines = [
+        f"Wall clock of the {len(sittings)} sitting{'s' * (len(sittings) != 1)} so far: "
+        f"{total:.0f} s on {', '.join(devices)}:"
+    ]
+    for x in sittings:
+        beside = f"; {x['beside']} beside the others" if x.get("beside") else ""
+        items = ", ".join(x["items"]) or "nothing run"
+        lines.append(f"- {x['started']}, {x['seconds']:.0f} s: {items}{beside}")
+    return lines
+
+
 def report(
     out: str,
     results: dict,
@@ -891,6 +915,7 @@ def report(
     budget: str,
     unfinished: dict | None = None,
     compare: dict | None = None,
+    sittings: list | None = None,
 ) -> str:
     """``out/report.md``: every item's row, with the device that produced it (items done by
     earlier commands may come from other devices). ``compare``: another report folder's
@@ -937,6 +962,10 @@ def report(
             f"Total of the items' seconds: {total:.0f} s ({timed} item{'s' * (timed != 1)}"
             f"{note if reused else ''}).",
         ]
+    if sittings is None and os.path.exists(os.path.join(out, SITTINGS)):
+        sittings = json.load(open(os.path.join(out, SITTINGS)))["sittings"]
+    if sittings:
+        lines += ["", *sitting_lines(sittings)]
     if compare:
         lines += ["", *seed_sets(results, compare)]
     for item in ITEMS:
@@ -1041,6 +1070,13 @@ def _parser() -> argparse.ArgumentParser:
         "--work",
         default=os.path.join("runs", "reproduce"),
         help="where the training runs and their checkpoints go (not in the report folder)",
+    )
+    p.add_argument(
+        "--overlap",
+        default="auto",
+        choices=("auto", "on", "off"),
+        help="run fig6.2's trainings (their own processes) beside the other items; auto: on "
+        "an accelerator, where they leave most of the device idle",
     )
     p.add_argument(
         "--render_video",
@@ -1176,48 +1212,137 @@ def main(argv=None) -> int:
     os.makedirs(args.out, exist_ok=True)
     results, unfinished = _earlier(args.out, args.work)
     compare = _earlier(args.compare, args.work)[0] if args.compare else None
-    training = os.path.join(args.work, "fig4.6-4.7")
     # Device memory grows on demand, in this process (trainings, evaluations) and in the
     # study processes it starts, which need their share of the device beside it.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     from train.api import default_compile_cache, use_compile_cache
 
     use_compile_cache(default_compile_cache())  # as `nebjax train` does by default
-    device = device_info()
-    for item in [i for i in ITEMS if i in items]:
+    import jax
+
+    sitting = _Sitting(args, budget, reuse, results, unfinished, compare, device_info())
+    todo = [i for i in ITEMS if i in items]
+    beside = None
+    if "fig6.2" in todo and _overlap(args.overlap, jax.default_backend(), reuse):
+        todo.remove("fig6.2")
+        beside = threading.Thread(target=sitting.run, args=("fig6.2",), name="fig6.2")
+        sitting.beside = "fig6.2"
+        print("== fig6.2: its trainings run beside the other items", flush=True)
+        beside.start()
+    for item in todo:
+        sitting.run(item)
+    if beside is not None:
+        beside.join()
+    print(sitting.write_report())
+    return 0 if not sitting.failed else 1
+
+
+def _overlap(setting: str, backend: str, reuse: dict) -> bool:
+    """Whether Fig. 6.2's trainings run beside the other items (``--overlap``): ``auto`` on
+    an accelerator, where its processes are bound by latency and leave most of the device
+    idle; never where the item is built from a study run before."""
+    if "fig6.2" in reuse:
+        return False
+    return setting == "on" or (setting == "auto" and backend != "cpu")
+
+
+# In the report folder: every sitting's wall clock (the command's), device and items.
+SITTINGS = "sittings.json"
+
+
+class _Sitting:
+    """One ``nebjax reproduce`` command: its items run one after another, and Fig. 6.2's
+    possibly beside them in a thread (:func:`_overlap`); the results, the report and the
+    sitting's record in ``SITTINGS`` are written under one lock."""
+
+    def __init__(self, args, budget, reuse, results, unfinished, compare, device):
+        self.args, self.budget, self.reuse = args, budget, reuse
+        self.results, self.unfinished, self.compare = results, unfinished, compare
+        self.device = device
+        self.training = os.path.join(args.work, "fig4.6-4.7")
+        self.lock = threading.Lock()
+        self.failed: list[str] = []
+        self.beside = ""
+        self.started = time.time()
+        path = os.path.join(args.out, SITTINGS)
+        self.sittings = json.load(open(path))["sittings"] if os.path.exists(path) else []
+        self.record = {
+            "device": device["device"],
+            "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(self.started)),
+            "seconds": 0.0,
+            "items": [],
+        }
+
+    def write_report(self) -> str:
+        with self.lock:
+            self.record["seconds"] = round(time.time() - self.started, 1)
+            self.record["beside"] = self.beside or None
+            # A command that ran no item (every one done before) adds no sitting.
+            sittings = [*self.sittings, *([self.record] if self.record["items"] else [])]
+            if sittings:
+                write_json(os.path.join(self.args.out, SITTINGS), {"sittings": sittings})
+            return report(
+                self.args.out,
+                self.results,
+                self.device,
+                self.args.budget,
+                self.unfinished,
+                self.compare,
+                sittings,
+            )
+
+    def run(self, item: str) -> None:
+        """One item, its result or its unfinished state recorded (an error in the item
+        running beside the others is printed and makes the command fail, not lost)."""
+        try:
+            self._run(item)
+        except BaseException:  # SystemExit too, which a thread would end on unseen
+            if threading.current_thread() is threading.main_thread():
+                raise
+            import traceback
+
+            traceback.print_exc()
+            with self.lock:
+                self.failed.append(item)
+
+    def _run(self, item: str) -> None:
+        args = self.args
         path = os.path.join(args.out, item, "result.json")
         if os.path.exists(path) and not args.force:
             print(f"== {item}: done before ({path}); --force reruns it", flush=True)
-            continue
-        if item in ("fig4.8", "fig4.9") and not _finished(training):
-            unfinished[item] = "waits for fig4.6-4.7's training"
-            print(f"== {item}: {unfinished[item]}", flush=True)
-            continue
+            return
+        if item in ("fig4.8", "fig4.9") and not _finished(self.training):
+            self.unfinished[item] = "waits for fig4.6-4.7's training"
+            print(f"== {item}: {self.unfinished[item]}", flush=True)
+            return
         print(f"== {item}", flush=True)
+        self.record["items"].append(item)
         t0 = time.time()
         fresh = os.path.exists(path)  # --force: its training starts again too
         item_dir = os.path.join(args.out, item)
         if fresh and os.path.exists(os.path.join(item_dir, _ITEM_SECONDS)):
             os.remove(os.path.join(item_dir, _ITEM_SECONDS))
         try:
-            r = _run_item(item, args, budget, reuse, training, fresh)
+            r = _run_item(item, args, self.budget, self.reuse, self.training, fresh)
         except Unfinished as e:  # its training, stopped at --max_seconds
             _add_item_seconds(item_dir, time.time() - t0)
-            unfinished[item] = str(e)
-            report(args.out, results, device, args.budget, unfinished, compare)
+            self.unfinished[item] = str(e)
+            self.write_report()
             print(f"  {item}: unfinished, {e}; the same command continues it", flush=True)
-            continue
+            return
         r["last_sitting_seconds"] = time.time() - t0
         r["seconds"] = _add_item_seconds(item_dir, r["last_sitting_seconds"])
-        r["device"] = r["reused"]["device"] if "reused" in r else device
+        r["device"] = r["reused"]["device"] if "reused" in r else self.device
         r["budget"] = args.budget
         r["seed"] = args.seed
+        if self.beside == item:
+            r["beside_other_items"] = True
         write_json(path, r)
-        results[item] = r
-        report(args.out, results, device, args.budget, unfinished, compare)
+        with self.lock:
+            self.results[item] = r
+            self.unfinished.pop(item, None)
+        self.write_report()
         print(f"  {item}: {r['value']} -> {r['verdict']} ({r['seconds']:.0f} s)", flush=True)
-    print(report(args.out, results, device, args.budget, unfinished, compare))
-    return 0
 
 
 def _earlier(out: str, work: str) -> tuple[dict, dict]:
