@@ -1229,10 +1229,12 @@ def main(argv=None) -> int:
         sitting.beside = "fig6.2"
         print("== fig6.2: its trainings run beside the other items", flush=True)
         beside.start()
-    for item in todo:
-        sitting.run(item)
-    if beside is not None:
-        beside.join()
+    try:
+        for item in todo:
+            sitting.run(item)
+    finally:  # an item that failed here leaves Fig. 6.2's trainings to finish and be kept
+        if beside is not None:
+            beside.join()
     print(sitting.write_report())
     return 0 if not sitting.failed else 1
 
