@@ -70,9 +70,24 @@ def main(argv=None) -> None:
         choices=("auto", "fixed", "while"),
         help="how the physics' solver loop is traced (envs.base.MjxEnv.solver_loop)",
     )
+    p.add_argument(
+        "--no_reset_kinematics",
+        action="store_true",
+        help="a what-if for timing only: resets skip their kinematics (their poses stay "
+        "mjx.make_data's, so the reset's observation is wrong), to time the chunk without "
+        "that copy of MJX's kinematics",
+    )
     args, rest = p.parse_known_args(argv)
 
     from envs.base import MjxEnv
+
+    if args.no_reset_kinematics:
+        import mujoco.mjx as mjx
+
+        def pipeline_init(self, qpos, qvel, **fields):
+            return mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
+
+        MjxEnv.pipeline_init = pipeline_init
 
     MjxEnv.solver_loop = args.solver_loop
     trainer, form, spec, state = chunk_setup(rest, args.recipe)
@@ -86,6 +101,7 @@ def main(argv=None) -> None:
         "device": jax.devices()[0].device_kind,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "solver_loop": trainer.env.unwrapped.traced_solver_loop(),
+        "reset_kinematics": not args.no_reset_kinematics,
     }
 
     def timed_compile(lo, res, name):
