@@ -1275,14 +1275,19 @@ class _Sitting:
             "items": [],
         }
 
+    def _save_sittings(self) -> list[dict]:
+        """``SITTINGS`` with this sitting's seconds so far (call under the lock)."""
+        self.record["seconds"] = round(time.time() - self.started, 1)
+        self.record["beside"] = self.beside or None
+        # A command that ran no item (every one done before) adds no sitting.
+        sittings = [*self.sittings, *([self.record] if self.record["items"] else [])]
+        if sittings:
+            write_json(os.path.join(self.args.out, SITTINGS), {"sittings": sittings})
+        return sittings
+
     def write_report(self) -> str:
         with self.lock:
-            self.record["seconds"] = round(time.time() - self.started, 1)
-            self.record["beside"] = self.beside or None
-            # A command that ran no item (every one done before) adds no sitting.
-            sittings = [*self.sittings, *([self.record] if self.record["items"] else [])]
-            if sittings:
-                write_json(os.path.join(self.args.out, SITTINGS), {"sittings": sittings})
+            sittings = self._save_sittings()
             return report(
                 self.args.out,
                 self.results,
@@ -1318,7 +1323,9 @@ class _Sitting:
             print(f"== {item}: {self.unfinished[item]}", flush=True)
             return
         print(f"== {item}", flush=True)
-        self.record["items"].append(item)
+        with self.lock:  # a command cut off mid-item keeps its sitting up to here
+            self.record["items"].append(item)
+            self._save_sittings()
         t0 = time.time()
         fresh = os.path.exists(path)  # --force: its training starts again too
         item_dir = os.path.join(args.out, item)
