@@ -60,6 +60,7 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -81,10 +82,14 @@ def _only_time_limit(extra: list[str]) -> bool:
     return not p.parse_known_args(extra)[1]
 
 
-def study_flags() -> list[str]:
-    """The study's own training flags: every K of Table 5.2, four seeds each, one program."""
+def study_flags(extra: Sequence[str] = ()) -> list[str]:
+    """The study's own training flags: every K of Table 5.2, four seeds each, one program;
+    less those ``extra`` (flags given after them) sets again, so that a command line names
+    each flag once."""
     ks = ",".join(str(k) for k in THESIS_LIMITS)
-    return ["--env", "arm1d_push", "--sweep", f"k={ks}", "--seeds", "4"]
+    own = (("--env", "arm1d_push"), ("--sweep", f"k={ks}"), ("--seeds", "4"))
+    given = {a.split("=", 1)[0] for a in extra if a.startswith("--")}
+    return [x for name, value in own if name not in given for x in (name, value)]
 
 
 def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str]:
@@ -92,7 +97,7 @@ def train_args(run_dir: str, extra: list[str], resume: bool = False) -> list[str
     run in ``run_dir`` (its saved config, with ``extra`` replacing values)."""
     if resume:
         return ["train", "--resume", run_dir, *extra]
-    return ["train", *study_flags(), "--out", run_dir, "--overwrite", *extra]
+    return ["train", *study_flags(extra), "--out", run_dir, "--overwrite", *extra]
 
 
 def episode_trace(
@@ -468,7 +473,7 @@ def _train(args: argparse.Namespace, extra: list[str], t_start: float):
         cmd = train_args(run_dir, extra, resume)
         print("nebjax " + " ".join(cmd), flush=True)
         use_compile_cache(default_compile_cache())  # as `nebjax train` does by default
-        flags = list(extra) if resume else [*study_flags(), *extra]
+        flags = list(extra) if resume else [*study_flags(extra), *extra]
         run_flags(flags, run_dir, resume=resume, overwrite=not resume)
     train_seconds = time.time() - t_start
     for name in ("config.json", "metrics.jsonl", "metrics.csv", "return.png", "tank.png"):

@@ -317,3 +317,12 @@ def test_measure_in_parts_gives_the_same_shares_and_goes_on_from_a_cut_off(tmp_p
     np.savez(path, **cut)
     other = affordance.measure(trainer, actors, None, key, 4, 0.0, grid, 2, path, "b")
     np.testing.assert_array_equal(other["push"], whole["push"])  # another tag: all played
+
+
+def test_the_training_command_names_each_flag_once():
+    from benchmarks.affordance import study_flags, train_args
+
+    assert study_flags() == ["--env", "arm1d_push", "--sweep", "k=1.5,2.0,2.5", "--seeds", "4"]
+    cmd = train_args("runs/t", ["--seeds", "8", "--max_seconds", "80"])
+    assert cmd.count("--seeds") == 1 and cmd[cmd.index("--seeds") + 1] == "8"
+    assert "--seeds" not in study_flags(["--seeds=8"]) and "--sweep" in study_flags(["--seeds=8"])
