@@ -26,8 +26,9 @@
 #              report in $REPRODUCE_OUT (runs/reproduce-report) and its trainings in
 #              $REPRODUCE_WORK (runs/reproduce), both kept on the machine between calls;
 #              OUT/reproduce.tgz (the report folder, the trainings' metrics and configs and
-#              Fig. 6.2's progress) is rewritten every 20 s, so that a cut-off call still returns what
-#              it had
+#              Fig. 6.2's progress) is rewritten every 20 s, so that a cut-off call still
+#              returns what it had; OUT/reproduce-timing.json then projects each training's
+#              whole time from its rows (python -m benchmarks.reproduce_timing)
 # Extra flags for a study come from its variable, e.g. TABLE52_FLAGS="--max_seconds 360".
 set -euo pipefail
 out=${1:?usage: bash benchmarks/gpu_studies.sh OUT STUDY...}
@@ -118,6 +119,10 @@ for study in "$@"; do
         | tr '\r' '\n' | grep --line-buffered -v '^ *[0-9]*%|' || true
       kill $copier
       snapshot || true
+      # Each training's whole time, projected from its rows so far (benchmarks.reproduce_timing)
+      python3 -m benchmarks.reproduce_timing "$work" --out "$out/reproduce-timing.json" \
+        --card "$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" \
+        --note "nebjax reproduce ${REPRODUCE_FLAGS:-}" || true
       ;;
     *) echo "unknown study $study" >&2; exit 2 ;;
   esac
