@@ -101,7 +101,11 @@ def summarise(work: str, totals: dict[str, int]) -> dict:
             total = int(json.load(open(config))["train"]["total_steps"])
         else:
             raise SystemExit(f"{item}: no config.json beside its metrics; give --total {item}=N")
-        rec = training_timing(_rows(path), total)
+        rows = _rows(path)
+        if not rows:  # stopped before its first row: nothing to project from
+            items[item] = {"steps_done": 0, "total_steps": total, "projected_training_s": None}
+            continue
+        rec = training_timing(rows, total)
         if os.path.exists(config):
             train = json.load(open(config))["train"]
             rec["seeds"], rec["sweep"] = train.get("seeds"), train.get("sweep") or None

@@ -159,3 +159,13 @@ def test_reproduce_timing_projects_each_training_from_its_rows(tmp_path):
     assert rec["items"]["fig6.2"]["projected_training_s"] == 40.0 + 9 * 10.0
     assert rec["projected_trainings_total_s"] == 50.0 + 130.0
     assert summarise(str(tmp_path), {"fig4.10": 500})["items"]["fig4.10"]["total_steps"] == 500
+
+
+def test_reproduce_timing_leaves_a_training_without_rows_unprojected(tmp_path):
+    from benchmarks.reproduce_timing import summarise
+
+    (tmp_path / "table5.2").mkdir()
+    (tmp_path / "table5.2" / "metrics.jsonl").write_text("")
+    rec = summarise(str(tmp_path), {"table5.2": 1000})
+    assert rec["items"]["table5.2"]["projected_training_s"] is None
+    assert rec["projected_trainings_total_s"] is None
