@@ -95,19 +95,16 @@ def summarise(work: str, totals: dict[str, int]) -> dict:
     for path in sorted(glob.glob(os.path.join(work, "*", "metrics.jsonl"))):
         item = os.path.basename(os.path.dirname(path))
         config = os.path.join(os.path.dirname(path), "config.json")
-        if item in totals:
-            total = totals[item]
-        elif os.path.exists(config):
-            total = int(json.load(open(config))["train"]["total_steps"])
-        else:
+        train = json.load(open(config))["train"] if os.path.exists(config) else None
+        if item not in totals and train is None:
             raise SystemExit(f"{item}: no config.json beside its metrics; give --total {item}=N")
+        total = totals[item] if item in totals else int(train["total_steps"])
         rows = _rows(path)
         if not rows:  # stopped before its first row: nothing to project from
             items[item] = {"steps_done": 0, "total_steps": total, "projected_training_s": None}
             continue
         rec = training_timing(rows, total)
-        if os.path.exists(config):
-            train = json.load(open(config))["train"]
+        if train is not None:
             rec["seeds"], rec["sweep"] = train.get("seeds"), train.get("sweep") or None
         items[item] = rec
     pattern = os.path.join(work, "fig6.2", "parts", "*", "progress", "*", "progress.json")

@@ -81,13 +81,8 @@ def main(argv=None) -> None:
 
     from envs.base import MjxEnv
 
-    if args.no_reset_kinematics:
-        import mujoco.mjx as mjx
-
-        def pipeline_init(self, qpos, qvel, **fields):
-            return mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel, **fields)
-
-        MjxEnv.pipeline_init = pipeline_init
+    if args.no_reset_kinematics:  # only resets call MjxEnv.kinematics
+        MjxEnv.kinematics = lambda self, model, data: data
 
     MjxEnv.solver_loop = args.solver_loop
     trainer, form, spec, state = chunk_setup(rest, args.recipe)

@@ -44,7 +44,7 @@ def main(argv=None) -> None:
     if args.runs < 2:
         p.error("--runs must be at least 2 (one cold, then warm)")
     from train.api import atomic_json
-    from train.programs import FOLDER
+    from train.programs import FOLDER, ProgramStore
 
     # The device, asked in a child process so that this one never holds the accelerator.
     probe = (
@@ -69,7 +69,8 @@ def main(argv=None) -> None:
             cmd += ["--compile_cache", cache, "--quiet", "--out", out]
             early = i > 0 and not (args.alternate_early and i % 2 == 0)
             if i > 0 and not early:
-                for record in glob.glob(os.path.join(cache, FOLDER, "early-*.json")):
+                store = ProgramStore(os.path.join(cache, FOLDER))
+                for record in glob.glob(store.early_path("*")):
                     os.remove(record)
             t = time.perf_counter()
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
